@@ -9,7 +9,9 @@ in ``docs/deep.md``.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -72,8 +74,14 @@ def downsample_walls(walls: np.ndarray, size: int) -> np.ndarray:
     return out
 
 
-class _MapData:
-    """What the encoding needs of one map, computed once."""
+class MapEncoding:
+    """What the encoding needs of one map, computed once: the map tensor, via-point cells and
+    the option graph of ``model`` (a navigation option model over the map's via points).
+
+    :meth:`observe` encodes any state of a task over these via points (the robot's slot,
+    the slot it heads for, the task phase), so the navigation env and the retrieval task
+    (:mod:`envs.deep_retrieval`) share one encoding.
+    """
 
     def __init__(
         self,
@@ -86,6 +94,8 @@ class _MapData:
     ) -> None:
         self.gmap = gmap
         self.model = model
+        self.gamma = gamma
+        self.max_via = max_via
         rows, cols = gmap.shape
         cells = np.array([gmap.via_points[n] for n in model.state_names], dtype=np.float64)
         self.cells = cells
@@ -99,8 +109,6 @@ class _MapData:
         base[0] = np.round(downsample_walls(gmap.walls, grid_size) * GRID_SCALE).astype(np.uint8)
         for r, c in self.grid_pos:
             base[1, r, c] = GRID_SCALE
-        gr, gc = self.grid_pos[model.goal]
-        base[3, gr, gc] = GRID_SCALE
         self.base_grid = base
         # the whole option graph (every slot's options, not only the robot's): what a
         # message-passing encoder needs to see multi-hop reachability (docs/deep.md)
@@ -112,7 +120,70 @@ class _MapData:
         graph[:n, :n, n_p:] = np.round(np.where(mask, dur, 0.0) * GRID_SCALE).astype(np.uint8)
         # flattened to (max_via, max_via * 4): a 3-d uint8 box would pass for an image in SB3
         self.graph = graph.reshape(max_via, -1)
-        self.shortest = shortest_durations(model, gamma)
+
+    @functools.cached_property
+    def shortest(self) -> np.ndarray:
+        """Duration of the task-optimal route to ``model.goal`` from every via point."""
+        return shortest_durations(self.model, self.gamma)
+
+    def observe(
+        self,
+        robot: int,
+        goal: int,
+        phase: float,
+        options: np.ndarray,
+        durations: np.ndarray,
+        action_mask: np.ndarray,
+        grid_dtype: str = "uint8",
+        option_graph: bool = False,
+    ) -> dict[str, np.ndarray]:
+        """The observation of the robot at via point ``robot`` heading for ``goal``.
+
+        :param phase: the task phase in [0, 1] (0 throughout navigation).
+        :param options: ``(n_primitives, n_via)`` applicability of the robot's navigation
+            options; ``durations`` their durations (time units).
+        :param action_mask: the applicable padded actions (the env's whole option space).
+        """
+        n = self.model.n_states
+        grid = self.base_grid.copy()
+        r, c = self.grid_pos[robot]
+        grid[2, r, c] = GRID_SCALE
+        gr, gc = self.grid_pos[goal]
+        grid[3, gr, gc] = GRID_SCALE
+        grid[4] = round(phase * GRID_SCALE)
+        slots = np.zeros((self.max_via, len(SLOT_FEATURES)), dtype=np.float32)
+        slots[:n, 0] = 1.0
+        slots[:n, 1:3] = self.norm_pos
+        slots[:n, 3:5] = (self.cells - self.cells[robot]) / self.scale
+        slots[:n, 5:7] = (self.cells - self.cells[goal]) / self.scale
+        slots[robot, 7] = 1.0
+        slots[goal, 8] = 1.0
+        slots[:n, 9] = phase
+        n_p = len(PRIMITIVES)
+        slots[:n, 10 : 10 + n_p] = options.T
+        slots[:n, 10 + n_p : 10 + 2 * n_p] = np.minimum(durations.T * self.duration_scale, 1.0)
+        obs: dict[str, np.ndarray] = {
+            "grid": grid if grid_dtype == "uint8" else grid / np.float32(GRID_SCALE),
+            "slots": np.clip(slots, -1.0, 1.0),
+            "action_mask": action_mask.astype(np.int8),
+        }
+        if option_graph:
+            obs["graph"] = self.graph.copy()
+        return obs
+
+
+@dataclass(frozen=True)
+class EncodedModel:
+    """Every state of one option model as the deep agent observes it: what
+    :class:`algos.deep.learner.DeepLearner` needs to act and learn in that model's indices."""
+
+    observations: list[dict[str, np.ndarray]]
+    """The observation of each model state."""
+    slot_actions: np.ndarray
+    """``(n_states, n_actions)``: the padded action of each model option in each state
+    (0 where the option is not applicable)."""
+    mask: np.ndarray
+    """``(n_states, n_actions)`` applicability of the model's options."""
 
 
 class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
@@ -207,7 +278,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         self.random_start = random_start
         self.option_graph = option_graph
         self.grid_dtype = grid_dtype
-        self.maps: list[_MapData] = []
+        self.maps: list[MapEncoding] = []
         for spec in specs:
             gmap = resolve_map(spec)
             model = build_option_model(gmap, clearance, option_range, speed, goal_reward)
@@ -216,7 +287,9 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
                     f"map {gmap.name!r} has {model.n_states} via points, more than "
                     f"max_via={max_via}; raise max_via"
                 )
-            self.maps.append(_MapData(gmap, model, grid_size, option_range / speed, gamma, max_via))
+            self.maps.append(
+                MapEncoding(gmap, model, grid_size, option_range / speed, gamma, max_via)
+            )
         self.observation_space = spaces.Dict(  # type: ignore[assignment]
             {
                 "grid": spaces.Box(
@@ -248,7 +321,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
     # ------------------------------------------------------------------ encoding
 
     @property
-    def current(self) -> _MapData:
+    def current(self) -> MapEncoding:
         return self.maps[self.map_index]
 
     @property
@@ -277,33 +350,32 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
 
     def encode(self) -> dict[str, np.ndarray]:
         """The observation of the current state (see the class docstring and docs/deep.md)."""
-        data, model, s = self.current, self.model, self.state
-        n = model.n_states
-        grid = data.base_grid.copy()
-        r, c = data.grid_pos[s]
-        grid[2, r, c] = GRID_SCALE
-        grid[4] = round(self.phase * GRID_SCALE)
-        slots = np.zeros((self.max_via, len(SLOT_FEATURES)), dtype=np.float32)
-        slots[:n, 0] = 1.0
-        slots[:n, 1:3] = data.norm_pos
-        slots[:n, 3:5] = (data.cells - data.cells[s]) / data.scale
-        slots[:n, 5:7] = (data.cells - data.cells[model.goal]) / data.scale
-        slots[s, 7] = 1.0
-        slots[model.goal, 8] = 1.0
-        slots[:n, 9] = self.phase
-        row_mask = model.mask[s].reshape(len(PRIMITIVES), n)
-        row_dur = model.duration[s].reshape(len(PRIMITIVES), n)
-        for p in range(len(PRIMITIVES)):
-            slots[:n, 10 + p] = row_mask[p]
-            slots[:n, 10 + len(PRIMITIVES) + p] = np.minimum(row_dur[p] * data.duration_scale, 1.0)
-        obs: dict[str, np.ndarray] = {
-            "grid": grid if self.grid_dtype == "uint8" else grid / np.float32(GRID_SCALE),
-            "slots": np.clip(slots, -1.0, 1.0),
-            "action_mask": self.action_masks().astype(np.int8),
-        }
-        if self.option_graph:
-            obs["graph"] = data.graph.copy()
-        return obs
+        model, s, n_p = self.model, self.state, len(PRIMITIVES)
+        return self.current.observe(
+            s,
+            model.goal,
+            self.phase,
+            model.mask[s].reshape(n_p, model.n_states),
+            model.duration[s].reshape(n_p, model.n_states),
+            self.action_masks(),
+            self.grid_dtype,
+            self.option_graph,
+        )
+
+    def encoded_model(self) -> EncodedModel:
+        """Every state of the (single) map's option model, for
+        :class:`algos.deep.learner.DeepLearner`."""
+        if len(self.maps) != 1:
+            raise ValueError(f"encoded_model needs one map, the env holds {len(self.maps)}")
+        model, saved = self.model, self.state
+        observations = []
+        for s in range(model.n_states):
+            self.state = s
+            observations.append(self.encode())
+        self.state = saved
+        slots = np.array([self.to_slot_action(a) for a in range(model.n_actions)])
+        slot_actions = np.where(model.mask, slots, 0)
+        return EncodedModel(observations, slot_actions, model.mask.copy())
 
     # ------------------------------------------------------------------ dynamics
 

@@ -52,7 +52,7 @@ def test_a_command_trains_the_reward_net_and_its_reward_is_clamped(paper: RunCon
     assert learner.agent.commands.n_commands == 1 and learner.bias.counts[state, commanded] == 1
     learner.agent.fit_user_reward(200)
     learner._cache = None
-    raw = learner.agent.reward_net(learner._batch)[state].detach().numpy()[learner.slots]
+    raw = learner.agent.reward_net(learner._batch)[state].detach().numpy()[learner.slots[state]]
     assert raw[commanded] == raw[options].max() > 0
     tables = learner.tables()
     bounds = setup.bounds

@@ -6,9 +6,10 @@ every experiment and the live page drive the deep agent exactly as they drive th
 learner: the same commands, safety supervisor, command log and metrics. Only what a learner
 does with a state differs:
 
-* a state (a via point of the option model) is observed as :class:`envs.deep_nav.DeepNavEnv`
-  encodes it (map tensor, via-point slots, mask, option graph); options map to the padded
-  ``(primitive, slot)`` space;
+* a state of the option model is observed as an :class:`envs.deep_nav.EncodedModel` holds it
+  (map tensor, via-point slots, mask, option graph: :meth:`envs.deep_nav.DeepNavEnv.encoded_model`
+  for navigation, :meth:`envs.deep_retrieval.DeepRetrievalEnv.encoded_model` for the retrieval
+  task); each option maps to its padded ``(primitive, slot)`` action in that state;
 * ``act`` is epsilon-greedy on the masked ``Q_C`` of the network (own seeded generator);
 * ``update`` stores the executed option in the SMDP replay buffer and trains both critics
   online every ``train_freq`` options (``SMDPDQN.train``, which also fits the user-reward
@@ -38,7 +39,7 @@ from algos.bias import BiasTable
 from algos.deep.smdp_dqn import SMDPDQN
 from algos.learner import ValueTables
 from algos.tabular import Transition, best_option
-from envs.deep_nav import DeepNavEnv
+from envs.deep_nav import EncodedModel
 
 
 class CommandTable(BiasTable):
@@ -62,8 +63,7 @@ class DeepLearner:
     """:class:`algos.learner.GuidedLearner` over an :class:`SMDPDQN` on one map.
 
     :param agent: the agent (fresh from ``ugrl.deep.build.make_agent`` or a loaded run).
-    :param encoder: a one-map :class:`DeepNavEnv` whose option model is the guided env's;
-        it only encodes states (its ``state`` is set, never stepped).
+    :param encoded: every state of the guided env's option model as the agent observes it.
     :param epsilon: exploration probability of :meth:`act` with ``explore=True``.
     :param seed: seed of the exploration and tie-breaking generator.
     :param learn: ``False`` freezes the critics (evaluation): updates store nothing.
@@ -74,30 +74,25 @@ class DeepLearner:
     def __init__(
         self,
         agent: SMDPDQN,
-        encoder: DeepNavEnv,
+        encoded: EncodedModel,
         epsilon: float = 0.3,
         seed: int = 0,
         learn: bool = True,
     ) -> None:
         if not 0 <= epsilon <= 1:
             raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
-        if len(encoder.maps) != 1:
-            raise ValueError(f"the encoder must hold one map, it holds {len(encoder.maps)}")
         self.agent = agent
-        self.encoder = encoder
         self.epsilon = epsilon
         self.learn = learn
         self.rng = np.random.default_rng(seed)
-        model = encoder.model
-        self.mask = model.mask.copy()
+        self.mask = encoded.mask.copy()
         self.gamma = float(agent.gamma)
         self._bias = CommandTable(self.mask, self)
         self.updates = 0
-        primitive, target = np.divmod(np.arange(model.n_actions), model.n_states)
-        self.slots = primitive * encoder.max_via + target
-        """Padded action of each model option."""
+        self.slots = encoded.slot_actions
+        """``(n_states, n_actions)``: the padded action of each model option in each state."""
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
-        self.observations = [self._encode(s) for s in range(model.n_states)]
+        self.observations = encoded.observations
         self._batch = {
             key: th.as_tensor(np.stack([o[key] for o in self.observations]), dtype=th.float32)
             for key in self.observations[0]
@@ -107,11 +102,6 @@ class DeepLearner:
         """Options between two ``SMDPDQN.train`` calls (the agent's ``train_freq``)."""
         agent.set_logger(Logger(folder=None, output_formats=[]))
 
-    def _encode(self, state: int) -> dict[str, np.ndarray]:
-        self.encoder.state = state
-        self.encoder.phase = 0.0
-        return self.encoder.encode()
-
     # ------------------------------------------------------------------ acting
 
     def _q_values(self) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +110,10 @@ class DeepLearner:
         if self._cache is None:
             with th.no_grad():
                 q_task, q_comp = self.agent.q_net.q_values(self._batch)
-            self._cache = (q_task.numpy()[:, self.slots], q_comp.numpy()[:, self.slots])
+            self._cache = (
+                np.take_along_axis(q_task.numpy(), self.slots, axis=1),
+                np.take_along_axis(q_comp.numpy(), self.slots, axis=1),
+            )
         return self._cache
 
     def act(self, state: int, mask: np.ndarray | None = None, explore: bool = True) -> int:
@@ -145,7 +138,7 @@ class DeepLearner:
         if not self.learn or not self.mask[t.state, t.action]:
             return 0.0
         agent = self.agent
-        action = int(self.slots[t.action])
+        action = int(self.slots[t.state, t.action])
         agent.replay_buffer.add(
             {k: v[None] for k, v in self.observations[t.state].items()},
             {k: v[None] for k, v in self.observations[t.next_state].items()},
@@ -179,7 +172,7 @@ class DeepLearner:
 
     def add_command(self, state: int, action: int, kind: str) -> None:
         """One command on model option ``action`` in ``state`` into the reward net's data."""
-        self.agent.add_command(self.observations[state], int(self.slots[action]), kind)
+        self.agent.add_command(self.observations[state], int(self.slots[state, action]), kind)
 
     # ------------------------------------------------------------------ inspection
 
@@ -189,7 +182,7 @@ class DeepLearner:
         n, n_actions = self.mask.shape
         q_task, q_comp = self._q_values()
         rows = {k: v.repeat_interleave(n_actions, dim=0) for k, v in self._batch.items()}
-        actions = th.as_tensor(np.tile(self.slots, n), dtype=th.long).reshape(-1, 1)
+        actions = th.as_tensor(self.slots.reshape(-1), dtype=th.long).reshape(-1, 1)
         r_user = self.agent.user_reward(rows, actions)[0].numpy().reshape(n, n_actions)
         zero = np.zeros(self.mask.shape)
         return ValueTables(

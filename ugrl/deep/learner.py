@@ -61,4 +61,6 @@ def build_deep_learner(
             deep_config.user_reward.bounds(horizon_of(deep_config, encoder)) if bounded else None
         )
         agent.beta = beta
-    return DeepLearner(agent, encoder, config.learner.deep.epsilon, seed=config.seed)
+    return DeepLearner(
+        agent, encoder.encoded_model(), config.learner.deep.epsilon, seed=config.seed
+    )
