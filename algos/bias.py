@@ -39,6 +39,7 @@ class BiasTable:
             raise ValueError(f"bias counts have shape {counts.shape}, mask {self.mask.shape}")
         self._counts = counts
         self._bias = self._derive(counts, self.mask)
+        self._rows: list[list[float]] = self._bias.tolist()
         self._revisions = [r + 1 for r in self._revisions]
 
     def _derive(self, counts: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -62,6 +63,7 @@ class BiasTable:
         # Only this row's bias changes: derive it again, not the table (commands are rare,
         # reads happen at every update).
         self._bias[state] = self._derive(self._counts[state], self.mask[state])
+        self._rows[state] = self._bias[state].tolist()
         self._revisions[state] += 1
 
     def bias(self, state: int | None = None) -> np.ndarray:
@@ -69,8 +71,9 @@ class BiasTable:
         return (self._bias if state is None else self._bias[state]).copy()
 
     def value(self, state: int, action: int) -> float:
-        """``bias(state, action)`` without copying a row (the learners' hot path)."""
-        return float(self._bias[state, action])
+        """``bias(state, action)`` without copying a row (the learners' hot path: read from
+        the Python floats of the derived rows, not as a numpy scalar)."""
+        return self._rows[state][action]
 
     def revision(self, state: int) -> int:
         """A number that changes whenever a command changes ``state``'s row."""

@@ -84,6 +84,15 @@ class UserRewardBounds:
         """Clamp a raw user reward (``beta * bias`` or a network output) to ``[l, u]``."""
         return raw.clip(self.lower(v_task), self.upper(q_task, v_task))
 
+    def clamp_float(self, raw: float, q_task: float, v_task: float) -> float:
+        """:meth:`clamp` of one Python float, with the same operations in the same order (so
+        the same bits): the tabular learners clamp one reward per update, where a numpy
+        scalar would pay a ufunc call per operation."""
+        low = -(self.lam / self.horizon) * (0.0 if v_task < 0.0 else v_task)
+        high = (1.0 - self.kappa) * (v_task - q_task)
+        value = low if raw < low else raw  # numpy's clip: the lower bound first
+        return high if value > high else value
+
     def guarantee(self, gamma: float) -> Guarantee:
         if not 0.0 < gamma < 1.0:
             raise ValueError(f"the guarantee needs 0 < gamma < 1, got {gamma}")

@@ -19,8 +19,10 @@ import hashlib
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from algos.bias import BiasTable
+from algos.bounds import masked_max
 from algos.user_reward import TabularUserReward
 
 if TYPE_CHECKING:  # algos.learner and algos.planning import Transition from here
@@ -129,6 +131,12 @@ class MaskedEpsilonGreedy:
         return best_option(self.scores(state), self.mask[state])
 
 
+def _read_only(table: np.ndarray) -> np.ndarray:
+    view = table.view()
+    view.setflags(write=False)
+    return view
+
+
 def best_option(scores: np.ndarray, mask: np.ndarray) -> int:
     """Masked argmax of ``scores``, lowest index on ties."""
     return int(np.argmax(np.where(mask, scores, -np.inf)))
@@ -162,29 +170,59 @@ class SMDPQLearner(MaskedEpsilonGreedy):
     ) -> None:
         super().__init__(mask, gamma, alpha, epsilon, seed)
         self.user_reward = user_reward
-        # Q_T and Q_C side by side, so one indexing reads both bootstraps.
+        # Q_T and Q_C side by side; outside this class they are read-only views, so the
+        # state values cached below change only with them (in update and the setters).
         self._tables = np.zeros((2, *self.mask.shape))
+        self._views = tuple(_read_only(table) for table in self._tables)
         self._bias = BiasTable(self.mask) if user_reward is None else user_reward.bias
         self._reward_options = [np.flatnonzero(row) for row in self._bias.mask]
+        self._reward_over_mask = bool(np.array_equal(self._bias.mask, self.mask))
+        """``V_T`` over the reward's options is the cached ``V_T`` (the same mask)."""
+        self._options: list[list[int]] = [np.flatnonzero(row).tolist() for row in self.mask]
+        self._applicable: list[list[bool]] = self.mask.tolist()
+        self._mask_bytes = [row.tobytes() for row in self.mask]
+        """Each state's mask row as bytes: a transition's ``next_mask`` equal to it (the
+        usual case) bootstraps from the cached state values."""
+        self._values: list[list[float]] = []
+        """``[V_T, V_C]``: per state the max over its applicable options (0 where none),
+        kept up to date at every write, rescanning a row only when its maximum fell."""
+        self._refresh_values()
         self.enable_planning(planning)
+
+    def _refresh_values(self) -> None:
+        self._values = masked_max(self._tables, self.mask).tolist()
+
+    def _revalue(self, table: int, state: int, old: float, new: float) -> None:
+        """Keep ``V(state)`` of ``table`` the max after its entry moved from ``old`` to
+        ``new`` (an applicable option): only a fall of the maximum rescans the row."""
+        values = self._values[table]
+        if new >= values[state]:
+            values[state] = new
+        elif old == values[state]:
+            row = self._tables[table, state].tolist()
+            values[state] = max([row[a] for a in self._options[state]])
 
     @property
     def q_task(self) -> np.ndarray:
-        """``Q_T``, ``(n_states, n_actions)``: learned on the task reward alone."""
-        return self._tables[0]
+        """``Q_T``, ``(n_states, n_actions)``: learned on the task reward alone (a read-only
+        view; assign a whole table to change it)."""
+        return self._views[0]
 
     @q_task.setter
-    def q_task(self, values: np.ndarray) -> None:
+    def q_task(self, values: ArrayLike) -> None:
         self._tables[0] = values
+        self._refresh_values()
 
     @property
     def q_comp(self) -> np.ndarray:
-        """``Q_C``, ``(n_states, n_actions)``: learned on ``r_T + r_U``; drives behaviour."""
-        return self._tables[1]
+        """``Q_C``, ``(n_states, n_actions)``: learned on ``r_T + r_U``; drives behaviour (a
+        read-only view; assign a whole table to change it)."""
+        return self._views[1]
 
     @q_comp.setter
-    def q_comp(self, values: np.ndarray) -> None:
+    def q_comp(self, values: ArrayLike) -> None:
         self._tables[1] = values
+        self._refresh_values()
 
     @property
     def state_coupled_rewards(self) -> bool:  # type: ignore[override]
@@ -238,28 +276,43 @@ class SMDPQLearner(MaskedEpsilonGreedy):
         """One SMDP Q-learning step on both tables; returns the user reward used.
 
         The user reward is clamped with the bounds from ``Q_T(s, a)`` just updated and
-        ``V_T(s)``, both read as scalars: the bias row is kept derived by the bias table, so
-        nothing per state is recomputed here (``docs/guidance.md``, throughput).
+        ``V_T(s)``, both read as scalars: the bias row is kept derived by the bias table and
+        the state values by :meth:`_revalue`, so nothing per state is recomputed here
+        (``docs/guidance.md``, throughput).
         """
-        s, a = t.state, t.action
+        s, a, nxt = t.state, t.action, t.next_state
         tables, alpha = self._tables, self.alpha
-        old_task, old_comp = float(tables[0, s, a]), float(tables[1, s, a])
+        old_task, old_comp = tables.item(0, s, a), tables.item(1, s, a)
         discount = self.gamma**t.duration
         task_reward = discount * t.reward
         boot_task = boot_comp = 0.0
         if not t.terminated:
-            successors = tables[:, t.next_state, t.next_mask]
-            if successors.shape[1]:
-                best_task, best_comp = successors.max(axis=1).tolist()
-                boot_task, boot_comp = discount * best_task, discount * best_comp
+            if t.next_mask.tobytes() == self._mask_bytes[nxt]:
+                boot_task = discount * self._values[0][nxt]
+                boot_comp = discount * self._values[1][nxt]
+            else:  # a mask of its own: the max over it
+                successors = tables[:, nxt, t.next_mask]
+                if successors.shape[1]:
+                    best_task, best_comp = successors.max(axis=1).tolist()
+                    boot_task, boot_comp = discount * best_task, discount * best_comp
         new_task = old_task + alpha * (task_reward + boot_task - old_task)
         tables[0, s, a] = new_task
+        applicable = self._applicable[s][a]
+        if applicable:
+            self._revalue(0, s, old_task, new_task)
         r_user = 0.0
         if self.user_reward is not None:
-            options = self._reward_options[s]
-            v_task = float(tables[0, s, options].max()) if options.size else 0.0
+            if self._reward_over_mask:
+                v_task = self._values[0][s]
+            else:
+                options = self._reward_options[s]
+                v_task = float(tables[0, s, options].max()) if options.size else 0.0
             r_user = self.user_reward.reward(s, a, new_task, v_task)
-        tables[1, s, a] = old_comp + alpha * (task_reward + r_user + boot_comp - old_comp)
+        new_comp = old_comp + alpha * (task_reward + r_user + boot_comp - old_comp)
+        tables[1, s, a] = new_comp
+        if applicable:
+            self._revalue(1, s, old_comp, new_comp)
         self.updates += 1
-        self.planned(t, (old_task, old_comp))
+        if self.planner is not None:
+            self.planner.observe(t, (old_task, old_comp))
         return r_user

@@ -46,7 +46,7 @@ class TabularUserReward:
         self.uses += 1
         if self.bounds is None:
             return raw
-        clamped = float(self.bounds.clamp(_Scalar(raw), _Scalar(q_task), _Scalar(v_task)))
+        clamped = self.bounds.clamp_float(raw, q_task, v_task)
         self.clamped += clamped != raw
         return clamped
 
@@ -54,18 +54,3 @@ class TabularUserReward:
     def clamp_rate(self) -> float:
         """Fraction of uses where the clamp changed the reward."""
         return self.clamped / self.uses if self.uses else 0.0
-
-
-class _Scalar(float):
-    """A Python float with numpy's ``clip``, so one scalar goes through the same
-    :meth:`UserRewardBounds.clamp` as the arrays at the cost of a few float operations (a
-    numpy scalar pays a ufunc call per ``clip``)."""
-
-    def clip(self, min: float | None = None, max: float | None = None) -> _Scalar:
-        """``np.clip``: ``minimum(maximum(x, min), max)`` (``min`` first, as numpy)."""
-        value = float(self)
-        if min is not None and value < min:
-            value = float(min)
-        if max is not None and value > max:
-            value = float(max)
-        return _Scalar(value)

@@ -29,6 +29,22 @@ def test_clamp_keeps_rewards_inside_bounds() -> None:
     np.testing.assert_array_equal(clamped[inside], raw[inside])
 
 
+def test_the_float_clamp_is_the_array_clamp_bit_for_bit() -> None:
+    bounds = UserRewardBounds(lam=0.3, kappa=0.6, horizon=7)
+    rng = np.random.default_rng(0)
+    raw, q, v = rng.normal(0, 2, size=(3, 500))
+    v[:50] = -np.abs(v[:50])  # V_T < 0: the lower bound is 0
+    q[50:100] = v[50:100] + 1.0  # Q_T above V_T: u < 0, below l (numpy's clip: u wins)
+    expected = bounds.clamp(raw, q, v)
+    got = [
+        bounds.clamp_float(r, a, b)
+        for r, a, b in zip(raw.tolist(), q.tolist(), v.tolist(), strict=True)
+    ]
+    np.testing.assert_array_equal(np.array(got), expected)
+    assert {type(x) for x in got} == {float}
+    assert len(set(np.sign(expected - raw))) == 3  # clamped up, down and left alone
+
+
 def test_same_code_serves_torch_tensors() -> None:
     bounds = UserRewardBounds(lam=0.2, kappa=0.5, horizon=3)
     q = np.array([[0.1, 0.6, 0.3]])

@@ -5,7 +5,7 @@ import pytest
 
 from algos.bias import BiasTable
 from algos.bounds import UserRewardBounds
-from algos.user_reward import TabularUserReward, _Scalar
+from algos.user_reward import TabularUserReward
 
 MASK = np.array([[True, True, False, True], [False, False, False, False]])
 Q = np.array([[0.5, 0.8, 9.0, 0.2], [0.0, 0.0, 0.0, 0.0]])
@@ -57,13 +57,3 @@ def test_clamp_rate_counts_exactly() -> None:
     assert reward.clamp_rate == pytest.approx(1 / 3)
     reward.rewards(Q)  # the table records no statistics
     assert reward.uses == 3
-
-
-def test_scalar_clip_is_numpy_clip() -> None:
-    rng = np.random.default_rng(0)
-    for value, low, high in rng.normal(0, 2, size=(200, 3)):
-        low, high = min(low, high), max(low, high)
-        assert float(_Scalar(value).clip(low, high)) == float(np.clip(value, low, high))
-    assert float(_Scalar(1.5).clip(min=2.0)) == 2.0
-    assert float(_Scalar(1.5).clip(max=1.0)) == 1.0
-    assert float(_Scalar(1.5).clip()) == 1.5
