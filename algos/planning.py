@@ -42,6 +42,7 @@ own generator.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -159,6 +160,10 @@ class Plannable(Protocol):
         """The value tables planning keeps consistent (ours: ``Q_T`` and ``Q_C``)."""
         ...
 
+    def state_values(self, state: int) -> tuple[float, ...]:
+        """``V(state)`` of each planned table (0 where no option applies)."""
+        ...
+
     def advice_table(self) -> BiasTable | None:
         """The bias table whose changes make a state's options due for a backup."""
         ...
@@ -195,8 +200,7 @@ class PrioritizedSweeping:
         self.backups = 0
         """Planned backups made so far."""
         self._tables = learner.planned_tables()
-        self._applicable = [np.flatnonzero(row) for row in learner.mask]
-        self._values = np.array([self._state_values(s) for s in range(n_states)])
+        self._values = [learner.state_values(s) for s in range(n_states)]
         self._seen_revision: list[tuple[int, int]] = [(0, 0)] * n_states
         """Per state: the bias table (its id) and its row's revision last seen."""
         self._busy = False
@@ -213,14 +217,8 @@ class PrioritizedSweeping:
             return values
         return np.where(untried, values.max() + 1.0, values)
 
-    def _state_values(self, state: int) -> np.ndarray:
-        idx = self._applicable[state]
-        if idx.size == 0:
-            return np.zeros(len(self._tables))
-        return np.array([table[state, idx].max() for table in self._tables])
-
-    def _entries(self, state: int, action: int) -> np.ndarray:
-        return np.array([table[state, action] for table in self._tables])
+    def _entries(self, state: int, action: int) -> list[float]:
+        return [table.item(state, action) for table in self._tables]
 
     def observe(self, t: Transition, before: tuple[float, ...]) -> None:
         """After the learner's real update of ``t`` (``before``: its planned-table entries of
@@ -229,8 +227,7 @@ class PrioritizedSweeping:
             return
         new_outcome = self.model.observe(t)
         s, a = t.state, t.action
-        change = float(np.abs(self._entries(s, a) - before).max())
-        self._owe(s, a, change, force=new_outcome)
+        self._owe(s, a, _moved(self._entries(s, a), before), force=new_outcome)
         bias = self.learner.advice_table()  # read each time: it may be attached later
         if bias is not None and (id(bias), bias.revision(s)) != self._seen_revision[s]:
             self._seen_revision[s] = (id(bias), bias.revision(s))
@@ -254,8 +251,8 @@ class PrioritizedSweeping:
 
     def _propagate(self, state: int, action: int) -> None:
         """Raise the priorities that a change of ``V(state)`` makes due."""
-        values = self._state_values(state)
-        moved = float(np.abs(values - self._values[state]).max())
+        values = self.learner.state_values(state)
+        moved = _moved(values, self._values[state])
         self._values[state] = values
         if moved <= self.threshold:
             return
@@ -285,7 +282,7 @@ class PrioritizedSweeping:
                 priority[s, a] = 0.0
                 before = self._entries(s, a)
                 learner.update(self.model.sample(s, a, self.rng))
-                self._owe(s, a, float(np.abs(self._entries(s, a) - before).max()))
+                self._owe(s, a, _moved(self._entries(s, a), before))
                 self._propagate(s, a)
                 done += 1
         finally:
@@ -293,3 +290,8 @@ class PrioritizedSweeping:
             learner.updates = updates
         self.backups += done
         return done
+
+
+def _moved(after: Sequence[float], before: Sequence[float]) -> float:
+    """The largest change of any table between two readings of the same entries."""
+    return max([abs(x - y) for x, y in zip(after, before, strict=True)])

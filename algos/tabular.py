@@ -90,6 +90,14 @@ class MaskedEpsilonGreedy:
         """The value tables that planning keeps consistent with the learned model."""
         raise NotImplementedError
 
+    def state_values(self, state: int) -> tuple[float, ...]:
+        """``V(state)`` of each planned table: the max over the applicable options, 0 where
+        none applies (what planning watches for changes)."""
+        applicable = self.mask[state]
+        if not applicable.any():
+            return (0.0,) * len(self.planned_tables())
+        return tuple(float(table[state, applicable].max()) for table in self.planned_tables())
+
     def advice_table(self) -> BiasTable | None:
         """The bias table the learner reads advice from (planning re-backs-up a state whose
         row a command changed); ``None``: no advice."""
@@ -229,7 +237,11 @@ class SMDPQLearner(MaskedEpsilonGreedy):
         return self.user_reward is not None and self.user_reward.bounds is not None
 
     def planned_tables(self) -> tuple[np.ndarray, ...]:
-        return (self.q_task, self.q_comp)
+        return self._views
+
+    def state_values(self, state: int) -> tuple[float, ...]:
+        """The cached ``(V_T(state), V_C(state))``, no row read."""
+        return (self._values[0][state], self._values[1][state])
 
     def advice_table(self) -> BiasTable | None:
         return None if self.user_reward is None else self.user_reward.bias
