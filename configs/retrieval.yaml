@@ -12,10 +12,11 @@ learner:
   gamma: 0.99           # per time unit; an option is discounted by gamma ** duration
   alpha: 1.0            # the task model is deterministic: a full step is exact
   epsilon: 0.3
-  kind: tabular         # retrieval runs the tabular learner only (no deep observation of it yet)
+  kind: tabular         # or deep (--learner deep): the SB3 options agent, envs/deep_retrieval.py
 retrieval:
   object_via: via-005
   train_episodes: 300   # tabular episodes on the task model (no physics)
+  deep_episodes: 200    # the deep agent's episodes on the task model, from random task states
   physical_episodes: 1  # greedy episodes executed in PyBullet; the last one is reported
   camera_size: 128      # head camera, square, pixels (the detector is calibrated at 128)
   basket_distance: [0.35, 0.7]  # metres from via-005, any bearing, random yaw

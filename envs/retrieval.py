@@ -340,6 +340,9 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
     The map's start in phase ``seek``; the basket at a random pose (distance
     ``basket_distance`` metres from ``object_via``, any bearing and yaw, clear of walls)
     drawn from ``self.np_random``.
+    On the task model (``physics=False``), ``options={"state": "via-003/carry"}`` starts in
+    any non-goal task state instead (exploring starts for learners); a physical episode
+    always starts at the start, without the basket.
 
     ## Episode End
     ``terminated`` at ``(start, carry)``; ``truncated`` after ``max_options`` options. The
@@ -394,6 +397,7 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
         self.physics = physics
         self.sample_outcomes = sample_outcomes
         self.model_speed = speed
+        self.option_range = option_range
         self.max_options = max_options
         self.refusal_duration = refusal_duration
         self.camera_size = camera_size
@@ -484,7 +488,7 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.int64, dict[str, Any]]:
         super().reset(seed=seed)
-        self.state = self.model.state(self.model.start, SEEK)
+        self.state = self._start_state((options or {}).get("state"))
         self.options_taken = 0
         self.traces = []
         self.frames: list[tuple[str, np.ndarray]] = []
@@ -514,6 +518,19 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
             self.robot.steps = 0
             self.robot.stop(24)
         return np.int64(self.state), {"action_mask": self.action_masks(), "phase": PHASES[SEEK]}
+
+    def _start_state(self, name: str | None) -> int:
+        m = self.model
+        if name is None:
+            return m.state(m.start, SEEK)
+        if self.physics:
+            raise ValueError(
+                "a physical episode starts at the start: options['state'] is for the task model"
+            )
+        names = [m.state_name(s) for s in range(m.n_states)]
+        if name not in names or names.index(name) == m.goal:
+            raise ValueError(f"unknown or goal start state {name!r}; known: {', '.join(names)}")
+        return names.index(name)
 
     def action_masks(self) -> np.ndarray:
         """Applicable options in the current state (``bool`` array of ``n_actions``)."""

@@ -1,7 +1,8 @@
 """Retrieval success rate and mean duration over seeds (random basket pose per seed).
 
 Example: ``python scripts/retrieval_success.py --config configs/retrieval.yaml --seeds 20
---out results/retrieval_success.json``
+--learner deep --out results/retrieval_success_deep.json`` (``--learner`` overrides the
+config's ``learner.kind``).
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ugrl.config import load_config
+from ugrl.config import LEARNER_KINDS, load_config
 from ugrl.experiments.common import write_json
 from ugrl.experiments.retrieval import success_rate
 
@@ -19,14 +20,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--config", default="configs/retrieval.yaml")
     ap.add_argument("--seeds", type=int, default=None, help="default: retrieval.success_seeds")
     ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--learner", choices=LEARNER_KINDS, default=None)
     ap.add_argument("--out", type=Path, default=Path("results/retrieval_success.json"))
     args = ap.parse_args(argv)
-    config = load_config(args.config)
+    config = load_config(args.config, args.learner)
     n = args.seeds or (config.retrieval.success_seeds if config.retrieval else 20)
     result = success_rate(config, list(range(args.first_seed, args.first_seed + n)))
     write_json(args.out, result)
     print(
-        f"success {result['success_rate']:.2f} over {n} seeds; mean duration (successes) "
+        f"{result['learner']}: success {result['success_rate']:.2f} over {n} seeds; mean duration (successes) "
         f"{result['mean_duration_success']}; {result['sim_steps_per_s']:.0f} sim steps/s"
     )
 

@@ -271,18 +271,34 @@ def test_a_retrieval_fetch_publishes_camera_frames_with_detections(
     assert not any(e["type"] == "frame" for e in script.events)
 
 
+@pytest.mark.parametrize("kind", ["tabular", "deep"])
 def test_retrieval_commands_go_through_the_bias_and_the_log(
-    retrieval_config: RunConfig, tmp_path: Path
+    retrieval_config: RunConfig, tmp_path: Path, kind: str
 ) -> None:
-    session = RetrievalSession(retrieval_config, tmp_path, pace=0)
+    from ugrl.config import with_learner
+
+    config = with_learner(retrieval_config, kind)
+    assert config.retrieval is not None
+    config = config.model_copy(  # the command flow, not the learning, is under test
+        update={"retrieval": config.retrieval.model_copy(update={"deep_episodes": 5})}
+    )
+    session = RetrievalSession(config, tmp_path, pace=0)
+    assert session.map_event()["learner"] == kind
     model = session.model
     start = model.state(model.start, 0)
-    proposed = session.learner.act(start, model.mask[start], explore=False)
+    navigation = model.mask[start].copy()
+    navigation[[model.search, model.pickup]] = False
+    proposed = session.learner.act(start, navigation, explore=False)
     assert session._resolve(Subgoal("via-003"), start, proposed)[1]
     choice, commanded, _ = session._resolve(
         Discourage(model.action_name(proposed)), start, proposed
     )
     assert choice != proposed and not commanded and session.bias.bias().any()
+    assert session.learner.bias is session.bias
+    start_row = session._decision(0, 0, start, proposed)["options"]
+    assert {o["option"] for o in start_row} == {
+        model.action_name(int(a)) for a in np.flatnonzero(model.mask[start])
+    }
     with pytest.raises(CommandError, match="only navigation options"):
         session._resolve(Discourage("search"), start, proposed)
     with pytest.raises(CommandError, match="unknown via point"):

@@ -4,15 +4,20 @@ The run config (``ugrl.config.RunConfig``: one map, ``env``, ``learner``, ``user
 becomes a one-map :class:`ugrl.deep.config.DeepRunConfig`, so the agent is built by the
 deep runs' own factories (``ugrl.deep.build.make_env``/``make_agent``) or loaded from a
 trained run's checkpoint (``learner.deep.checkpoint``), and wrapped in
-:class:`algos.deep.learner.DeepLearner` for the guided loop.
+:class:`algos.deep.learner.DeepLearner` for the guided loop; the retrieval task's deep learner
+(:func:`build_retrieval_learner`) observes the task through
+:class:`envs.deep_retrieval.DeepRetrievalEnv`.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from algos.deep.learner import DeepLearner
+from envs.deep_retrieval import DeepRetrievalEnv
 from envs.maps import GridMap
+from envs.retrieval import RetrievalEnv
 from envs.smdp import OptionModel
 from ugrl.config import ConfigError, RunConfig
 from ugrl.deep.build import horizon_of, make_agent, make_env, make_vec_env, set_torch_threads
@@ -64,3 +69,34 @@ def build_deep_learner(
     return DeepLearner(
         agent, encoder.encoded_model(), config.learner.deep.epsilon, seed=config.seed
     )
+
+
+def build_retrieval_learner(config: RunConfig, task: RetrievalEnv) -> DeepLearner:
+    """The deep learner of the retrieval task on ``task``'s map (the task model's or the
+    physical env's: both have the same states and options).
+
+    Its observation is :class:`envs.deep_retrieval.DeepRetrievalEnv`'s: no option graph, so
+    neither ``learner.deep.env.option_graph`` nor ``learner.deep.agent.value_iteration`` (whose
+    prior plans over navigation options only) applies; either is a ``ConfigError``.
+    """
+    deep = config.learner.deep
+    for section, key in (("env", "option_graph"), ("agent", "value_iteration")):
+        if getattr(deep, section).get(key):
+            raise ConfigError(
+                f"learner.deep.{section}.{key}: the retrieval task's deep observation has no "
+                "option graph (its search and pickup options are not navigation edges); "
+                "set it false"
+            )
+    if deep.checkpoint is not None:
+        raise ConfigError(
+            "learner.deep.checkpoint: a navigation run's checkpoint has 2 primitives per slot, "
+            "the retrieval agent 4 (search, pickup); train it on the task model instead"
+        )
+    deep_config = deep_run_config(config, config.user_reward.bounded, config.user_reward.beta)
+    set_torch_threads(deep_config)
+    observed = DeepRetrievalEnv(
+        task, deep_config.env.max_via, deep_config.env.grid_size, deep_config.agent.gamma
+    )
+    horizon = config.user_reward.resolve_horizon([task.model.option_model()], config.learner.gamma)
+    agent = make_agent(deep_config, DummyVecEnv([lambda: observed]), horizon=horizon)
+    return DeepLearner(agent, observed.encoded_model(), deep.epsilon, seed=config.seed)

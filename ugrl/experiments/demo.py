@@ -3,8 +3,7 @@
 Each config runs every experiment whose section it has (``subgoal``, ``loop``, ...) once per
 learner kind (``learner.kind`` overridden: ``tabular`` into ``out/<experiment>/``, ``deep``
 into ``out/<experiment>-deep/``); the table lists each experiment's headline metrics and wall
-time with one column per kind, side by side. An experiment that does not run a kind (it
-raises :class:`UnsupportedLearner`) shows why in that column.
+time with one column per kind, side by side.
 """
 
 from __future__ import annotations
@@ -18,10 +17,6 @@ from ugrl.config import LEARNER_KINDS, RunConfig, with_learner
 from ugrl.experiments.common import write_json, write_text
 
 Experiment = Callable[[RunConfig, Path], dict[str, Any]]
-
-
-class UnsupportedLearner(ValueError):
-    """An experiment that cannot run the configured learner kind."""
 
 
 HEADLINES: dict[str, tuple[str, ...]] = {
@@ -66,7 +61,7 @@ def run_demo(
 ) -> str:
     """Run each configured experiment with each learner kind; return (and save) a markdown
     summary table with one column per kind. ``summary.json`` maps experiment -> kind ->
-    metrics (with ``wall_s``), or ``{"unsupported": reason}``."""
+    metrics (with ``wall_s``)."""
     rows = [
         "| experiment | metric | " + " | ".join(learners) + " |",
         "|---|---|" + "---|" * len(learners),
@@ -80,11 +75,7 @@ def run_demo(
             for kind in learners:
                 folder = out / (name if kind == "tabular" else f"{name}-{kind}")
                 began = time.perf_counter()
-                try:
-                    metrics = run(with_learner(config, kind), folder)
-                except UnsupportedLearner as err:
-                    results[kind] = {"unsupported": str(err)}
-                    continue
+                metrics = run(with_learner(config, kind), folder)
                 results[kind] = {**metrics, "wall_s": round(time.perf_counter() - began, 1)}
             summary[name] = results
             for key in (*HEADLINES.get(name, ()), "wall_s"):
@@ -98,6 +89,4 @@ def run_demo(
 
 
 def _demo_cell(metrics: dict[str, Any], key: str) -> str:
-    if "unsupported" in metrics:
-        return "not run: " + metrics["unsupported"] if key == "wall_s" else ""
     return _cell(metrics[key]) if key in metrics else ""

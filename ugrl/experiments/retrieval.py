@@ -1,12 +1,14 @@
 """Paper section 4.3: medicine retrieval in PyBullet (walk, search, pick up, bring back).
 
-The retrieval SMDP (:class:`envs.retrieval.RetrievalEnv`) is learned by the tabular SMDP
-Q-learner on its task model (``physics=False``: the same states, options, masks and
-planned paths, with nominal search and pickup times), then the learned composite-greedy
-policy drives the robot in the headless PyBullet scene, where every option is executed
-physically and the learner keeps updating from what really happened (a failed pickup
-sends the task back to ``seek``). Outputs: ``metrics.json``, ``frames/`` (head-camera
-images of search and pickup with the detector's box) and ``strip.png``.
+The retrieval SMDP (:class:`envs.retrieval.RetrievalEnv`) is learned by the configured
+learner (``learner.kind``: the tabular SMDP Q-learner, or the deep options agent observing
+the task through :class:`envs.deep_retrieval.DeepRetrievalEnv`) on its task model
+(``physics=False``: the same states, options, masks and planned paths, with nominal search
+and pickup times). Its greedy policy then drives the robot in the headless PyBullet scene,
+where every option is executed physically and the learner keeps updating from what really
+happened (a failed pickup sends the task back to ``seek``). Outputs: ``metrics.json``,
+``frames/`` (head-camera images of search and pickup with the detector's box) and
+``strip.png``.
 
 ``ugrl.config`` imports :class:`RetrievalExperiment` from here, so this module imports the
 config and the experiment helpers lazily, inside the functions (an import cycle otherwise).
@@ -21,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from algos.learner import GuidedLearner
 from algos.tabular import SMDPQLearner, Transition
 from envs.retrieval import CARRY, PHASES, RetrievalEnv, TaskModel
 from envs.scene import world_to_cell
@@ -36,6 +39,15 @@ class RetrievalExperiment(BaseModel):
 
     object_via: str = Field("via-005", description="via point near which the basket lies")
     train_episodes: int = Field(300, ge=1, description="tabular episodes on the task model")
+    deep_episodes: int = Field(
+        200, ge=1, description="deep agent's episodes on the task model (learner.kind: deep)"
+    )
+    deep_exploring_starts: bool = Field(
+        True,
+        description="the deep agent's task-model episodes start in a random non-goal task "
+        "state (its gradient steps carry the goal-only reward back more slowly than the "
+        "tabular learner's full backups; from every state a short route reaches the reward)",
+    )
     physical_episodes: int = Field(
         1, ge=1, description="greedy episodes executed in PyBullet (the last one is reported)"
     )
@@ -108,32 +120,45 @@ def make_env(config: RunConfig, physics: bool, seed_frames: bool = False) -> Ret
     )
 
 
-def learn_task_model(config: RunConfig) -> tuple[SMDPQLearner, TaskModel]:
-    """Tabular SMDP Q-learning on the task model (no physics; milliseconds).
-
-    Raises :class:`ugrl.experiments.demo.UnsupportedLearner` for ``learner.kind: deep``: the
-    deep agent has no observation of the retrieval task yet (its phases and the search and
-    pickup options), so retrieval runs the tabular learner only.
-    """
-    if config.learner.kind != "tabular":
-        from ugrl.experiments.demo import UnsupportedLearner
-
-        raise UnsupportedLearner(
-            "retrieval runs the tabular learner only: the deep agent has no observation of "
-            "the retrieval phases and the search and pickup options yet"
-        )
-    env = make_env(config, physics=False)
+def task_learner(config: RunConfig, env: RetrievalEnv) -> GuidedLearner:
+    """The configured learner (``learner.kind``) of the retrieval task on ``env``'s map: the
+    tabular SMDP Q-learner over the task's states and options, or the deep options agent
+    observing them through :class:`envs.deep_retrieval.DeepRetrievalEnv`."""
     learn = config.learner
-    learner = SMDPQLearner(
+    if learn.kind == "deep":
+        from ugrl.deep.learner import build_retrieval_learner
+
+        return build_retrieval_learner(config, env)
+    return SMDPQLearner(
         env.model.mask,
         gamma=learn.gamma,
         alpha=learn.alpha,
         epsilon=learn.epsilon,
         seed=config.seed,
+        planning=learn.planning,
     )
+
+
+def train_episodes(config: RunConfig) -> int:
+    """Episodes on the task model: ``retrieval.train_episodes``, or ``retrieval.deep_episodes``
+    for the deep agent (each of its updates is a gradient step, not a table write)."""
+    spec = _spec(config)
+    return spec.deep_episodes if config.learner.kind == "deep" else spec.train_episodes
+
+
+def learn_task_model(config: RunConfig) -> tuple[GuidedLearner, TaskModel]:
+    """The configured learner trained on the task model (no physics): the same loop, act
+    then learn from each executed option, for both learner kinds (the deep agent's episodes
+    from random task states with ``retrieval.deep_exploring_starts``)."""
+    env = make_env(config, physics=False)
+    learner = task_learner(config, env)
     env.reset(seed=config.seed)
-    for _ in range(_spec(config).train_episodes):
-        state = int(env.reset()[0])
+    model = env.model
+    starts = [model.state_name(s) for s in range(model.n_states) if s != model.goal]
+    exploring = config.learner.kind == "deep" and _spec(config).deep_exploring_starts
+    for _ in range(train_episodes(config)):
+        start = starts[int(env.np_random.integers(len(starts)))] if exploring else None
+        state = int(env.reset(options={"state": start})[0])
         done = False
         while not done:
             action = learner.act(state, env.action_masks())
@@ -163,11 +188,14 @@ def _phase_label(model: TaskModel, state: int, action: int) -> str:
 
 
 def execute(
-    env: RetrievalEnv, learner: SMDPQLearner, seed: int, alpha: float = 0.2
+    env: RetrievalEnv, learner: GuidedLearner, seed: int, alpha: float = 0.2
 ) -> dict[str, Any]:
-    """One greedy episode in PyBullet; the learner updates from the real outcomes at ``alpha``."""
+    """One greedy episode in PyBullet; the learner updates from the real outcomes (a failed
+    pickup is a transition back to ``seek``). The tabular learner does so at ``alpha``; the
+    deep agent adds them to its replay buffer and keeps training at its own learning rate."""
     model = env.model
-    learner.alpha = alpha
+    if isinstance(learner, SMDPQLearner):
+        learner.alpha = alpha
     state = int(env.reset(seed=seed)[0])
     options: list[dict[str, Any]] = []
     detections: list[dict[str, Any]] = []
@@ -252,9 +280,10 @@ def run_retrieval(config: RunConfig, out: Path) -> dict[str, Any]:
         frames = list(env.frames)
         metrics: dict[str, Any] = {
             "experiment": "retrieval",
+            "learner": config.learner.kind,
             "seed": config.seed,
             "object_via": spec.object_via,
-            "train_episodes": spec.train_episodes,
+            "train_episodes": train_episodes(config),
             **result,
             "frames": [],
         }
@@ -345,6 +374,7 @@ def success_rate(config: RunConfig, seeds: list[int]) -> dict[str, Any]:
     steps = sum(r["sim_steps"] for r in runs)
     wall = sum(r["wall_s"] for r in runs)
     return {
+        "learner": config.learner.kind,
         "seeds": seeds,
         "success_rate": len(ok) / len(runs),
         "mean_duration_success": float(np.mean([r["duration"] for r in ok])) if ok else None,

@@ -6,8 +6,9 @@ The learner is first taught on the task model, as the experiment does
 runs one physical episode of :class:`envs.retrieval.RetrievalEnv` (headless PyBullet,
 ``DIRECT``): walk to the basket's via point, ``search`` with the head camera, ``pickup``
 (align on the detector's bearing and range, lift) and carry it back, the learner updating
-from the real outcomes at ``retrieval.physical_alpha``, as
-:func:`ugrl.experiments.retrieval.execute` does.
+from the real outcomes as :func:`ugrl.experiments.retrieval.execute` does (the tabular
+learner at ``retrieval.physical_alpha``). Either learner kind (``learner.kind``) runs it: the
+options table shows its ``tables()`` (the deep agent's critics and clamped reward network).
 
 The decision and command flow is the navigation session's where it applies: at every
 decision the greedy proposal is shown and the person may discourage a navigation option
@@ -38,6 +39,7 @@ import cv2
 import numpy as np
 
 from algos.bias import BiasTable
+from algos.learner import GuidedLearner
 from algos.tabular import SMDPQLearner, Transition
 from algos.user_reward import TabularUserReward
 from envs.command_log import CommandRecord
@@ -143,23 +145,27 @@ class RetrievalSession(LiveSession):
         spec = _spec(config)
         learner, model = learn_task_model(config)
         self.model: TaskModel = model
-        self.bias = BiasTable(model.mask)
-        reward_cfg = config.user_reward
-        # H_w over every state of the task model (with its search and pickup failures),
-        # not only the start: the person may guide the robot from any of them.
-        horizon = reward_cfg.resolve_horizon([model.option_model()], config.learner.gamma)
-        self.user_reward = TabularUserReward(
-            self.bias, reward_cfg.beta, reward_cfg.bounds(horizon) if reward_cfg.bounded else None
-        )
-        learner.user_reward = self.user_reward
-        learner.alpha = spec.physical_alpha
+        if isinstance(learner, SMDPQLearner):
+            reward_cfg = config.user_reward
+            # H_w over every state of the task model (with its search and pickup failures),
+            # not only the start: the person may guide the robot from any of them.
+            horizon = reward_cfg.resolve_horizon([model.option_model()], config.learner.gamma)
+            learner.user_reward = TabularUserReward(
+                BiasTable(model.mask),
+                reward_cfg.beta,
+                reward_cfg.bounds(horizon) if reward_cfg.bounded else None,
+            )
+            learner.alpha = spec.physical_alpha
+        # commands go where the learner reads them: the tabular bias table, or the deep
+        # agent's command data that trains its user-reward network (bounded at build)
+        self.bias = learner.bias
         self._learner = learner
         self.env: RetrievalEnv = make_env(config, physics=True)
         self.env.detector = TappedDetector(self.env.detector.config, self._on_frame)
         self._names = {model.action_name(a): a for a in range(model.n_actions)}
 
     @property
-    def learner(self) -> SMDPQLearner:
+    def learner(self) -> GuidedLearner:
         return self._learner
 
     # -- the camera ------------------------------------------------------------------------
@@ -220,6 +226,7 @@ class RetrievalSession(LiveSession):
             "start": gmap.start,
             "goal": gmap.goal,
             "task": self.task,
+            "learner": self.learner.kind,
         }
 
     def status_event(self) -> Event:
@@ -239,7 +246,7 @@ class RetrievalSession(LiveSession):
     def _decision(self, episode: int, step: int, state: int, proposed: int) -> Event:
         model, learner = self.model, self.learner
         via, phase = model.split(state)
-        r_user = self.user_reward.rewards(learner.q_task)[state]
+        tables = learner.tables()
         plan = (
             _path(np.asarray(model.paths[(via, proposed)], dtype=np.float64))
             if proposed < 2 * model.n_via
@@ -257,9 +264,9 @@ class RetrievalSession(LiveSession):
             "options": [
                 {
                     "option": model.action_name(int(a)),
-                    "q_task": round(float(learner.q_task[state, a]), 5),
-                    "r_user": round(float(r_user[a]), 5),
-                    "q_comp": round(float(learner.q_comp[state, a]), 5),
+                    "q_task": round(float(tables.q_task[state, a]), 5),
+                    "r_user": round(float(tables.r_user[state, a]), 5),
+                    "q_comp": round(float(tables.q_comp[state, a]), 5),
                 }
                 for a in np.flatnonzero(model.mask[state])
             ],
