@@ -44,7 +44,7 @@ NOMINAL_WIDTH_M = 0.12
 class DetectorConfig(BaseModel):
     """The colour model, the shape checks and the basket's known geometry.
 
-    ``colour_model`` names a bundled table (``basket_colour_v1``) or an ``.npz`` path;
+    ``colour_model`` names a bundled table (``basket_colour_v2``) or an ``.npz`` path;
     ``"hsv"`` uses the hand-set box of ``hue_*``, ``sat_*``, ``val_min`` instead (hue in
     OpenCV units, 0-179 = degrees / 2; saturation and value 0-255), with the 3x3 opening
     of large frames that the box needs against speckle.
@@ -62,14 +62,20 @@ class DetectorConfig(BaseModel):
     sat_max: int = Field(default=212, ge=0, le=255, description="above: saturated reds/magentas")
     val_min: int = Field(default=35, ge=0, le=255, description="below: too dark for a reliable hue")
     min_area_px: int = Field(
-        default=8,
+        default=4,
         ge=1,
-        description="smallest blob accepted at 128x128, pixels; scaled with the image's side",
+        description="smallest blob accepted at 128x128, pixels; scaled with the image's side "
+        "(small: the sliver of a basket hidden but for its rim is a few pixels)",
     )
-    min_area_floor_px: int = Field(default=8, ge=1, description="never below this, pixels")
-    min_fill: float = Field(default=0.2, ge=0.0, le=1.0, description="component area / bbox area")
+    min_area_floor_px: int = Field(default=4, ge=1, description="never below this, pixels")
+    full_confidence_px: int = Field(
+        default=32, ge=1, description="blobs this big (at 128x128, scaled) get full size score"
+    )
+    min_fill: float = Field(default=0.1, ge=0.0, le=1.0, description="component area / bbox area")
     aspect_range: tuple[float, float] = Field(
-        default=(0.25, 5.0), description="accepted bbox width/height unless cut by the image border"
+        default=(0.05, 20.0),
+        description="accepted bbox width/height unless cut by the image border (wide: a rim "
+        "seen past an occluder is a thin line)",
     )
     open_min_side: int = Field(
         default=200,
@@ -226,8 +232,12 @@ class BasketDetector:
         """Smallest blob accepted in a frame of this size: ``min_area_px`` at 128x128,
         scaled with the image's side (not its area, so a small far basket still counts)."""
         c = self.config
-        scale = math.sqrt(height * width / REFERENCE_AREA_PX)
-        return max(c.min_area_floor_px, round(c.min_area_px * scale))
+        return max(c.min_area_floor_px, round(c.min_area_px * self._scale(height, width)))
+
+    @staticmethod
+    def _scale(height: int, width: int) -> float:
+        """The image's side relative to the 128x128 the pixel counts are given at."""
+        return math.sqrt(height * width / REFERENCE_AREA_PX)
 
     def detect(
         self,
@@ -304,7 +314,7 @@ class BasketDetector:
             pitch = math.radians(c.camera_pitch_deg) if camera_pitch is None else camera_pitch
             distance = self._size_distance(w, area, dv, pitch, f) * ray
 
-        size_score = min(1.0, area / (4.0 * self.min_area(h_img, w_img)))
+        size_score = min(1.0, area / (c.full_confidence_px * self._scale(h_img, w_img)))
         fill_score = min(1.0, max(0.0, (fill - c.min_fill) / 0.4))
         confidence = (
             size_score

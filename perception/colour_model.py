@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 MODELS_DIR = Path(__file__).resolve().parent / "models"
-DEFAULT_MODEL = "basket_colour_v1"
+DEFAULT_MODEL = "basket_colour_v2"
 FORMAT = "ugrl-basket-colour-lut"
 
 
@@ -101,7 +101,7 @@ class ColourModel:
 
 
 def resolve_model_path(name_or_path: str | os.PathLike[str]) -> Path:
-    """A bundled model's name (``basket_colour_v1``) or a path to an ``.npz`` file."""
+    """A bundled model's name (``basket_colour_v2``) or a path to an ``.npz`` file."""
     text = os.fspath(name_or_path)
     path = Path(text)
     if path.suffix != ".npz" and os.sep not in text and "/" not in text:

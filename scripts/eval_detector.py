@@ -3,17 +3,20 @@
 Per set: precision and recall overall and per condition row (pink shade, light level,
 occlusion, basket size), bearing and distance errors on clear baskets (at least
 ``--clear-fraction`` unoccluded, not cut by the border), box IoU, and frames per second of
-the detector alone on one core. ``--baseline REV`` runs the detector of an older commit
-(read with ``git show REV:perception/basket.py``) on the same frames in the same process,
-so that before and after are measured side by side. The size-based distance uses, for
-each basket size in the set, the size that ``perception.calibrate`` measures on one
-rendered square-on frame of it (what ``ugrl calibrate-basket`` does on a photograph).
+the detector alone on one core. ``--baseline REV [REV ...]`` runs the detectors of older
+commits (``perception/basket.py`` read with ``git show REV:...``, with the colour table
+that revision used by default) on the same frames in the same process, so that before
+and after are measured side by side; the row table compares the first of them. The
+size-based distance uses, for each basket size in the set, the size that
+``perception.calibrate`` measures on one rendered square-on frame of it (what
+``ugrl calibrate-basket`` does on a photograph).
 
 Example (the report's numbers; a few minutes on one core):
-``python scripts/make_basket_dataset.py results/hard128 --hard --n 600 --seed 6000``
-``python scripts/make_basket_dataset.py results/hard320 --hard --n 200 --seed 6001 --size 320x240``
-``python scripts/eval_detector.py results/hard128 results/hard320 --baseline be3cd05
---json results/det_hard.json --figure results/det_worst.png``
+``python scripts/make_basket_dataset.py results/test7128 --hard --n 4000 --seed 7000``
+``python scripts/make_basket_dataset.py results/test7320 --hard --n 1500 --seed 7001
+--size 320x240``
+``taskset -c 1 python scripts/eval_detector.py results/test7128 results/test7320 --baseline
+6d2bfd4 be3cd05 --json results/det_test7.json --figure results/det_worst7.png``
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import subprocess
 import sys
 import time
@@ -46,24 +50,40 @@ from perception.metrics import (
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _git_show(rev: str, path: str) -> str | None:
+    """A file's text at ``rev``; ``None`` when the file did not exist there."""
+    out = subprocess.run(
+        ["git", "show", f"{rev}:{path}"], cwd=ROOT, capture_output=True, text=True, check=False
+    )
+    if out.returncode == 0:
+        return out.stdout
+    if "does not exist" in out.stderr or "exists on disk, but not in" in out.stderr:
+        return None
+    raise SystemExit(f"cannot read {path} at {rev}: {out.stderr.strip()}")
+
+
 def baseline_module(rev: str) -> types.ModuleType:
     """``perception/basket.py`` as it was at ``rev``, imported under another name."""
-    try:
-        source = subprocess.run(
-            ["git", "show", f"{rev}:perception/basket.py"],
-            cwd=ROOT,
-            check=True,
-            capture_output=True,
-            text=True,
-        ).stdout
-    except subprocess.CalledProcessError as err:
-        raise SystemExit(
-            f"cannot read perception/basket.py at {rev}: {err.stderr.strip()}"
-        ) from err
+    source = _git_show(rev, "perception/basket.py")
+    if source is None:
+        raise SystemExit(f"perception/basket.py does not exist at {rev}")
     module = types.ModuleType(f"basket_at_{rev}")
     sys.modules[module.__name__] = module  # pydantic and dataclasses resolve names through it
     exec(compile(source, f"{rev}:perception/basket.py", "exec"), module.__dict__)
     return module
+
+
+def baseline_detector(module: types.ModuleType, rev: str, fov_deg: float) -> Any:
+    """The baseline's default detector, with the colour table its revision defaulted to
+    (today's default table would otherwise slip into the old detector)."""
+    settings: dict[str, Any] = {"fov_deg": fov_deg}
+    if "colour_model" in module.DetectorConfig.model_fields:
+        source = _git_show(rev, "perception/colour_model.py") or ""
+        found = re.search(r'^DEFAULT_MODEL = "([^"]+)"', source, re.MULTILINE)
+        if found is None:
+            raise SystemExit(f"no DEFAULT_MODEL in perception/colour_model.py at {rev}")
+        settings["colour_model"] = found.group(1)
+    return module.BasketDetector(module.DetectorConfig(**settings))
 
 
 def calibrated_detectors(
@@ -143,7 +163,9 @@ def best_fps(
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data_dirs", nargs="+", help="dataset directories from make_basket_dataset")
-    ap.add_argument("--baseline", help="git revision whose detector to compare with")
+    ap.add_argument(
+        "--baseline", nargs="+", default=[], help="git revisions whose detectors to compare with"
+    )
     ap.add_argument("--no-pitch", action="store_true", help="size distance without neck pitch")
     ap.add_argument("--clear-fraction", type=float, default=0.8, help="unoccluded share, errors")
     ap.add_argument("--fps-frames", type=int, default=1000, help="frames per speed measurement")
@@ -151,7 +173,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--figure", type=Path, default=None, help="PNG of the worst misses")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)  # one core, as the robot's budget assumes
-    old = baseline_module(args.baseline) if args.baseline else None
+    olds = {rev: baseline_module(rev) for rev in args.baseline}
     results: dict[str, Any] = {}
     worst: list[tuple[Sample, Any, str]] = []
     for data_dir in args.data_dirs:
@@ -164,14 +186,16 @@ def main(argv: list[str] | None = None) -> None:
         rep = evaluate(detector, samples, size_detectors=sized, **kw)
         rows = evaluate_rows(detector, samples, **kw)
         w, h = labels[0].width, labels[0].height
-        dets: dict[str, Any] = {"after": detector}
-        before_rows = None
+        dets: dict[str, Any] = {
+            rev: baseline_detector(module, rev, labels[0].fov_deg) for rev, module in olds.items()
+        }
+        before = {rev: evaluate_rows(det, samples, **kw) for rev, det in dets.items()}
+        before_rows = before[args.baseline[0]] if args.baseline else None
+        dets["after"] = detector
         entry: dict[str, Any] = {"size": [w, h], "colour_model": detector.colour_model_name}
-        if old is not None:
-            old_det = old.BasketDetector(old.DetectorConfig(fov_deg=labels[0].fov_deg))
-            dets = {"before": old_det, "after": detector}
-            before_rows = evaluate_rows(old_det, samples, **kw)
-            entry["before"] = {name: r.to_dict() for name, r in before_rows.items()}
+        entry["before"] = {
+            rev: {name: r.to_dict() for name, r in rows_.items()} for rev, rows_ in before.items()
+        }
         fps = best_fps(dets, [s.rgb for s in samples], args.fps_frames)
         print(format_report(rep, f"== {data_dir} ({w}x{h}), {detector.colour_model_name}"))
         print(

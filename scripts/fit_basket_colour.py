@@ -1,13 +1,13 @@
 """Fit the basket's colour table on rendered frames and write it as a versioned artifact.
 
 The frames come from the randomised generator (``perception.dataset.hard_config``) plus the
-project's original set, with seeds (1000-1502 fitting, 1500-1501 validation) disjoint from
-the report's test set (seeds 6000 and 6001, ``scripts/make_basket_dataset.py --hard``). A
-small grid of settings is scored on the validation frames by frame-level precision and
-recall, then pixel F1; the best is saved.
+project's original set, with seeds (1000-1002 fitting, 1500-1501 validation) disjoint from
+the report's test sets (seeds 6000-6001 and 7000-7001, ``scripts/make_basket_dataset.py
+--hard``). A small grid of settings is scored on the validation frames by the frame-level
+errors (false positives plus misses), then pixel F1; the best is saved.
 
-Example (about two minutes on one core):
-``python scripts/fit_basket_colour.py --out perception/models/basket_colour_v1.npz``
+Example (about five minutes on one core):
+``python scripts/fit_basket_colour.py --version 2 --out perception/models/basket_colour_v2.npz``
 """
 
 from __future__ import annotations
@@ -40,14 +40,14 @@ def fitting_sets(n: int, seed: int) -> list[DatasetConfig]:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("perception/models/basket_colour_v1.npz"))
-    ap.add_argument("--frames", type=int, default=600, help="hard 128x128 fitting frames")
-    ap.add_argument("--val-frames", type=int, default=200, help="hard validation frames")
+    ap.add_argument("--out", type=Path, default=Path("perception/models/basket_colour_v2.npz"))
+    ap.add_argument("--frames", type=int, default=3000, help="hard 128x128 fitting frames")
+    ap.add_argument("--val-frames", type=int, default=2000, help="hard validation frames")
     ap.add_argument("--seed", type=int, default=FIT_SEED)
     ap.add_argument(
         "--bins", type=int, nargs=3, default=(90, 32, 32), help="hue, saturation, value cells"
     )
-    ap.add_argument("--version", type=int, default=1)
+    ap.add_argument("--version", type=int, default=2)
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     pairs = [
@@ -69,8 +69,8 @@ def main(argv: list[str] | None = None) -> None:
         f"{n_fit} fitting frames ({int(pos.sum())} basket pixels), {len(val)} validation "
         f"frames, {time.perf_counter() - t0:.0f} s"
     )
-    best: tuple[tuple[float, float], dict[str, float], np.ndarray] | None = None
-    for neg_weight, sigma in itertools.product((1.0, 3.0, 10.0), (0.7, 1.0, 1.5)):
+    best: tuple[tuple[int, float], dict[str, float], np.ndarray] | None = None
+    for neg_weight, sigma in itertools.product((1.0, 2.0, 3.0, 5.0, 10.0), (0.7, 1.0, 1.5, 2.0)):
         settings = {"neg_weight": neg_weight, "sigma": sigma, "min_count": 1.0}
         table = fit_table(pos, neg, **settings)
         model = ColourModel(table, {"name": "candidate"})
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> None:
             fp += int((m & ~f.mask).sum())
             fn += int((~m & f.mask).sum())
         px_f1 = 2.0 * tp / max(1, 2 * tp + fp + fn)
-        score = (min(rep.precision, rep.recall), px_f1)
+        score = (-(rep.fp + rep.fn), px_f1)
         print(
             f"neg_weight {neg_weight:<4} sigma {sigma:<3}: frames precision {rep.precision:.3f} "
             f"recall {rep.recall:.3f}; pixels F1 {px_f1:.3f} ({int(table.sum())} pink cells)"

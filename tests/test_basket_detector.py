@@ -136,11 +136,20 @@ def test_synthetic_bearing_and_size_distance() -> None:
 
 def test_synthetic_rejects_speck_and_thin_line() -> None:
     img = canvas()
-    cv2.rectangle(img, (10, 10), (11, 11), PINK, -1)  # 4 px
+    cv2.rectangle(img, (10, 10), (10, 11), PINK, -1)  # 2 px: below min_area
+    assert BasketDetector().min_area(*img.shape[:2]) > 2
     assert not BasketDetector().detect(img).found
     img = canvas()
     cv2.line(img, (20, 60), (120, 100), PINK, 1)  # a pink thread: low fill ratio
     assert not BasketDetector().detect(img).found
+
+
+def test_synthetic_finds_a_thin_rim() -> None:
+    """The rim of a basket hidden behind a box but for 2 x 14 px is still the basket."""
+    img = canvas()
+    cv2.rectangle(img, (40, 50), (41, 63), PINK, -1)
+    det = BasketDetector().detect(img)
+    assert det.found and det.bbox == (40, 50, 2, 14)
 
 
 def test_detector_rejects_bad_input_and_config() -> None:
@@ -240,7 +249,7 @@ def test_colour_model_artifact_is_small_versioned_and_offline() -> None:
     assert path.is_file() and path.stat().st_size < 64_000
     model = load_colour_model()
     meta = model.metadata
-    assert meta["version"] == 1 and meta["script"] == "scripts/fit_basket_colour.py"
+    assert meta["version"] == 2 and meta["script"] == "scripts/fit_basket_colour.py"
     assert isinstance(meta["seed"], int) and meta["seed"] < 5000  # disjoint from the test set
     assert (ROOT / meta["script"]).is_file()
     assert model.bins == (90, 32, 32) and set(np.unique(model.lut)) <= {0, 1}
@@ -286,7 +295,7 @@ def test_hsv_box_is_still_available() -> None:
     cv2.rectangle(img, (30, 50), (49, 63), PINK, -1)
     det = BasketDetector(DetectorConfig(colour_model="hsv"))
     assert det.colour_model_name == "hsv" and det.detect(img).bbox == (30, 50, 20, 14)
-    assert BasketDetector().colour_model_name.startswith("basket_colour v1")
+    assert BasketDetector().colour_model_name.startswith("basket_colour v2")
 
 
 # -- occlusion-aware geometry ------------------------------------------------------------------
