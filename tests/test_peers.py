@@ -18,10 +18,17 @@ from algos.peers.tamer import Technique, credit_weights
 from algos.tabular import SMDPQLearner, Transition
 from algos.value_iteration import greedy_rollout
 from ugrl.config import RunConfig
-from ugrl.evaluation import METHOD_TITLES, EvalConfig, end_training_session, make_learner, run_one
+from ugrl.evaluation import (
+    DEEP_METHODS,
+    METHOD_TITLES,
+    EvalConfig,
+    end_training_session,
+    make_learner,
+    run_one,
+)
 from ugrl.experiments.common import build_setup
 
-METHODS = list(METHOD_TITLES)
+METHODS = [m for m in METHOD_TITLES if m not in DEEP_METHODS]  # deep: test_deep_peers.py
 
 
 def _setup(seed: int = 0):

@@ -56,9 +56,9 @@ PLANNING_BUDGET = 30
 
 
 def bench_learners(updates: int, seed: int = 0) -> dict[str, Any]:
-    """Updates per second of every evaluation method on the same random transitions, and of
-    ours and plain Q-learning planning ``PLANNING_BUDGET`` backups per update (``+ps``)."""
-    from ugrl.evaluation import METHOD_TITLES, PLANNED, EvalConfig, make_learner
+    """Updates per second of every tabular evaluation method on the same random transitions,
+    and of ours and plain Q-learning planning ``PLANNING_BUDGET`` backups per update (``+ps``)."""
+    from ugrl.evaluation import PLANNED, EvalConfig, make_learner
 
     config = EvalConfig()
     setup = build_setup(RunConfig(map=config.maps[0].map, env=config.env, learner=config.learner))
@@ -92,7 +92,7 @@ def bench_learners(updates: int, seed: int = 0) -> dict[str, Any]:
     )
     planned.bias.counts = setup.bias.counts
     rows: dict[str, Any] = {}
-    for method in [*METHOD_TITLES, *(m + PLANNED for m in ("ours", "q_learning"))]:
+    for method in [*config.methods, *(m + PLANNED for m in ("ours", "q_learning"))]:
         on = planned if method.endswith(PLANNED) else setup
         learner = make_learner(method, on, config.peers, seed)
         started = time.perf_counter()

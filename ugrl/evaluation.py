@@ -45,15 +45,16 @@ import sys
 import time
 from collections.abc import Callable, Container, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from functools import lru_cache
 from pathlib import Path
-from typing import Any, Literal, TypeVar, get_args
+from typing import TYPE_CHECKING, Any, Literal, TypeVar, get_args
 
 import numpy as np
 import yaml
 from pydantic import Field, ValidationError, model_validator
 
 from algos.guided import run_episode
-from algos.learner import Learner, policy_table
+from algos.learner import GuidedLearner, Learner, policy_table
 from algos.peers import (
     AdviseLearner,
     DynamicAdviceLearner,
@@ -84,6 +85,10 @@ from ugrl.config import (
 )
 from ugrl.experiments.common import Setup, build_setup, save_figure, write_json, write_text
 
+if TYPE_CHECKING:  # the deep stack imports torch: only runs with a deep method load it
+    from algos.deep.learner import DeepLearner
+    from algos.deep.smdp_dqn import SMDPDQN
+
 Method = Literal[
     "ours",
     "q_learning",
@@ -94,6 +99,10 @@ Method = Literal[
     "tamer",
     "tamer_control",
     "tamer_shaping",
+    "deep_ours",
+    "deep_unbounded",
+    "deep_tamer",
+    "deep_advise",
 ]
 Backend = Literal["local", "ray"]
 UserName = Literal[
@@ -109,7 +118,14 @@ METHOD_TITLES: dict[str, str] = {
     "tamer": "TAMER+RL action biasing (Knox 2010)",
     "tamer_control": "TAMER+RL control sharing (Knox 2010)",
     "tamer_shaping": "TAMER+RL reward shaping (Knox 2010)",
+    "deep_ours": "ours, deep (bounded user-reward network)",
+    "deep_unbounded": "deep, unbounded user-reward network",
+    "deep_tamer": "Deep TAMER + action biasing (Warnell 2018; Knox 2010)",
+    "deep_advise": "deep Advise, softmax P_Q (Griffith 2013)",
 }
+DEEP_METHODS: tuple[str, ...] = ("deep_ours", "deep_unbounded", "deep_tamer", "deep_advise")
+"""Methods on the deep options agent (``docs/evaluation.md``, "Deep methods"); the others
+are tabular."""
 TAMER_TECHNIQUES: dict[str, Technique] = {
     "tamer": "action_biasing",
     "tamer_control": "control_sharing",
@@ -119,6 +135,11 @@ PREFERENCE_USERS = ("helpful", "noisy", "sparse")
 PLANNED = "+ps"
 """Suffix of a method run with planning (``planned_methods``): prioritised sweeping over the
 option model it learned, ``learner.planning`` backups per option (:mod:`algos.planning`)."""
+
+
+def method_family(method: str) -> Family:
+    """``"deep"`` for a method on the deep options agent, else ``"tabular"``."""
+    return "deep" if split_method(method)[0] in DEEP_METHODS else "tabular"
 
 
 def method_title(method: str) -> str:
@@ -184,6 +205,14 @@ class PeerParams(Section):
     tamer_credit_window: float = Field(
         2.0, gt=0, description="TAMER's uniform feedback-delay density, in options"
     )
+    deep_advise_temperature: float = Field(
+        0.02, gt=0, description="deep Advise: T of P_Q = softmax(Q_T / T)"
+    )
+    deep_tamer_learning_rate: float = Field(1e-3, gt=0, description="Deep TAMER: Adam on H")
+    deep_tamer_gradient_steps: int = Field(
+        4, ge=1, description="Deep TAMER: minibatch steps on the feedback replay per new signals"
+    )
+    deep_tamer_batch_size: int = Field(32, ge=1, description="Deep TAMER: events per minibatch")
 
 
 class EvalConfig(Section):
@@ -198,7 +227,10 @@ class EvalConfig(Section):
     ray_address: str | None = Field(
         None, description="Ray cluster to join (e.g. ray://head:10001, auto); none: a local Ray"
     )
-    methods: list[Method] = Field(default_factory=lambda: list(get_args(Method)))
+    methods: list[Method] = Field(
+        default_factory=lambda: [m for m in get_args(Method) if m not in DEEP_METHODS],
+        description="rows of the grid (default: the tabular methods; deep ones by name)",
+    )
     planned_methods: list[Method] = Field(
         default_factory=list,
         description="methods also run with planning, as rows '<method>+ps' "
@@ -213,6 +245,11 @@ class EvalConfig(Section):
     user_reward: UserRewardConfig = UserRewardConfig()
     user_params: UserParams = UserParams()
     peers: PeerParams = PeerParams()
+    deep_pretrained: Path | None = Field(
+        None,
+        description="a trained deep run (ugrl train) whose critics' and reward network's "
+        "weights every deep method starts from; its replay buffer and commands stay behind",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> EvalConfig:
@@ -222,6 +259,9 @@ class EvalConfig(Section):
             raise ValueError("methods, users and maps must be non-empty")
         if self.planned_methods and self.learner.planning < 1:
             raise ValueError("planned_methods need learner.planning >= 1 (backups per option)")
+        deep = [m for m in self.planned_methods if m in DEEP_METHODS]
+        if deep:
+            raise ValueError(f"planned_methods: {', '.join(deep)} cannot plan (deep methods)")
         return self
 
     @property
@@ -303,11 +343,16 @@ def resolve_targets(setup: Setup, spec: MapSpec) -> dict[str, Any]:
     }
 
 
-def make_learner(method: str, setup: Setup, peers: PeerParams, seed: int) -> Learner:
+def make_learner(
+    method: str, setup: Setup, peers: PeerParams, seed: int, pretrained: SMDPDQN | None = None
+) -> Learner:
     """The learner of ``method`` on ``setup``'s mask and bias table; ``<method>+ps`` plans
     ``setup.config.learner.planning`` backups per option with the same planner for every
-    method (``ours`` is ``setup.learner``, built with that setting)."""
+    method (``ours`` is ``setup.learner``, built with that setting). A deep method needs a
+    deep ``setup`` and starts from ``pretrained``'s weights if given."""
     base, planned = split_method(method)
+    if base in DEEP_METHODS:
+        return make_deep_learner(base, setup, peers, seed, pretrained)
     learner = _make_one_step(base, setup, peers, seed)
     if planned and isinstance(learner, MaskedEpsilonGreedy) and learner.planner is None:
         budget = setup.config.learner.planning
@@ -370,6 +415,72 @@ def _make_one_step(method: str, setup: Setup, peers: PeerParams, seed: int) -> L
     raise ValueError(f"unknown method {method!r}; known: {', '.join(METHOD_TITLES)}")
 
 
+@lru_cache(maxsize=2)
+def pretrained_agent(run: Path) -> SMDPDQN:
+    """The trained agent of a run folder (``ugrl train``), loaded once per process."""
+    from ugrl.deep.checkpoint import CheckpointError, load_checkpoint
+
+    try:
+        return load_checkpoint(run)
+    except (CheckpointError, OSError) as err:
+        raise ConfigError(f"deep_pretrained {run}: cannot load it ({err})") from None
+
+
+def make_deep_learner(
+    method: str, setup: Setup, peers: PeerParams, seed: int, pretrained: SMDPDQN | None = None
+) -> DeepLearner:
+    """The learner of a deep ``method`` on ``setup``'s deep agent (``learner.kind: deep``; for
+    ``deep_unbounded`` built with ``user_reward.bounded: false``), its networks first set to
+    ``pretrained``'s (critics with their targets, and the reward network) if given."""
+    from algos.deep.learner import DeepLearner
+    from algos.deep.peers import DeepAdviseLearner, DeepTamerLearner
+    from envs.deep_nav import EncodedModel
+
+    built = setup.learner
+    if not isinstance(built, DeepLearner):
+        raise ValueError(f"{method} needs a deep setup (learner.kind: deep), got {setup.kind}")
+    agent = built.agent
+    if pretrained is not None:
+        try:
+            agent.policy.load_state_dict(pretrained.policy.state_dict())
+            agent.reward_net.load_state_dict(pretrained.reward_net.state_dict())
+        except RuntimeError as err:
+            raise ConfigError(
+                f"deep_pretrained: its networks do not fit this run's "
+                f"({str(err).splitlines()[0]}); learner.deep.agent and learner.deep.env must "
+                "give the trained run's architecture and observation"
+            ) from None
+    encoded = EncodedModel(
+        observations=built.observations, slot_actions=built.slots, mask=built.mask
+    )
+    epsilon = setup.config.learner.deep.epsilon
+    if method == "deep_tamer":
+        return DeepTamerLearner(
+            agent,
+            encoded,
+            epsilon,
+            seed,
+            weight=peers.tamer_weight,
+            decay=peers.tamer_decay,
+            credit_window=peers.tamer_credit_window,
+            learning_rate=peers.deep_tamer_learning_rate,
+            gradient_steps=peers.deep_tamer_gradient_steps,
+            batch_size=peers.deep_tamer_batch_size,
+        )
+    if method == "deep_advise":
+        return DeepAdviseLearner(
+            agent,
+            encoded,
+            epsilon,
+            seed,
+            consistency=peers.advise_consistency,
+            temperature=peers.deep_advise_temperature,
+        )
+    if method in ("deep_ours", "deep_unbounded"):
+        return DeepLearner(agent, encoded, epsilon, seed)
+    raise ValueError(f"unknown deep method {method!r}; known: {', '.join(DEEP_METHODS)}")
+
+
 def end_training_session(learner: Learner) -> None:
     """Tell a learner whose protocol has a training session (TAMER+RL: ``H`` is learned
     first) that the person's commands are over; a no-op for every other learner."""
@@ -423,18 +534,33 @@ def run_one(
     """One (map, method, user, seed) run: its metrics and per-episode curves."""
     spec = config.maps[map_index]
     base, planned = split_method(method)
+    family = method_family(method)
     planning = config.learner.planning if planned else 0  # plain rows are one-step
+    user_reward = config.user_reward
+    if base == "deep_unbounded":
+        user_reward = user_reward.model_copy(
+            update={"bounded": False, "beta": config.peers.unbounded_beta}
+        )
+    # loaded before the run's agent is built (and seeds the global generators)
+    pretrained = (
+        pretrained_agent(config.deep_pretrained)
+        if family == "deep" and config.deep_pretrained is not None
+        else None
+    )
     run_config = RunConfig(
         seed=seed,
         map=spec.map,
         env=config.env,
-        learner=config.learner.model_copy(update={"planning": planning}),
-        user_reward=config.user_reward,
+        learner=config.learner.model_copy(update={"planning": planning, "kind": family}),
+        user_reward=user_reward,
     )
     setup = build_setup(run_config)
     model, env, gamma = setup.model, setup.env, config.learner.gamma
     targets = resolve_targets(setup, spec)
-    learner = make_learner(method, setup, config.peers, seed)
+    learner = make_learner(method, setup, config.peers, seed, pretrained)
+    feedback = learner.bias if isinstance(learner, GuidedLearner) else setup.bias
+    autonomous = config.episodes - config.command_episodes
+    n_episodes = config.command_episodes + (setup.budget(autonomous) if autonomous else 0)
     commanded = range(config.command_episodes)
     active = "none" if base == "q_learning" else user_name
     user = make_user(
@@ -454,11 +580,11 @@ def run_one(
     value, criterion, looped, through = [], [], [], []
     samples: list[int] = []
     commands = 0
-    for episode in range(config.episodes):
+    for episode in range(n_episodes):
         if episode == config.command_episodes:
             end_training_session(learner)
         start = env.gmap.start if episode < config.command_episodes else None
-        result = run_episode(env, learner, user, setup.bias, episode, start=start)
+        result = run_episode(env, learner, user, feedback, episode, start=start)
         commands += result.commands
         samples.append((samples[-1] if samples else 0) + len(result.actions))
         route = greedy_rollout(model, policy_table(learner), model.start, gamma)
@@ -478,15 +604,16 @@ def run_one(
         loops_anywhere |= rollout.looped
         kept.append(rollout.task_value / best.max())
     final = greedy_rollout(model, table, model.start, gamma)
-    hit = [e for e in range(config.episodes) if all(criterion[e:])]
+    hit = [e for e in range(n_episodes) if all(criterion[e:])]
     after = slice(config.command_episodes, None)
     return {
         "map": spec.label,
         "method": method,
         "user": user_name,
         "seed": seed,
-        "family": "tabular",
+        "family": family,
         "title": method_title(method),
+        "episodes": n_episodes,
         "targets": {k: targets[k] for k in ("preferred", "conflicting", "loop")},
         "success": final.reached_goal,
         "value": final.task_value / optimal.task_value,
@@ -694,6 +821,23 @@ def _pivot(
     return lines
 
 
+def _deep_note(config: EvalConfig, results: list[dict[str, Any]]) -> list[str]:
+    """The deep rows' episode budget and starting point, if the grid has deep rows."""
+    deep = [r for r in results if r["family"] == "deep" and "episodes" in r]
+    if not deep:
+        return []
+    start = (
+        f"starting from the weights of `{config.deep_pretrained}` (trained on other maps)"
+        if config.deep_pretrained is not None
+        else "starting from scratch"
+    )
+    return [
+        f"Deep methods (family `deep`): {deep[0]['episodes']} episodes per run, the same "
+        f"{config.command_episodes} commanded ones and `learner.deep.episode_scale` = "
+        f"{config.learner.deep.episode_scale} of the autonomous ones, {start}."
+    ]
+
+
 def _where(config: EvalConfig) -> str:
     if config.backend == "local":
         return f"{config.workers} workers"
@@ -724,6 +868,7 @@ def write_report(
         "",
         "Methods: " + "; ".join(f"`{m}` = {title}" for m, title in titles.items()) + ".",
         "`q_learning` never hears the user: its rows are the reference without advice.",
+        *_deep_note(config, results),
         "",
         "Criterion: the greedy route from the start reaches the goal (for helpful, noisy and "
         "sparse users: through the preferred subgoal) and keeps doing so to the end of the run. "
@@ -734,7 +879,7 @@ def write_report(
     ]
     for spec in config.maps:
         runs = [r for r in results if r["map"] == spec.label]
-        first = next(r for r in runs if r["family"] == "tabular")  # the grid's targets
+        first = runs[0]  # the map's targets: the same for every method
         lines += [
             "",
             f"## Map `{spec.label}`",
@@ -804,11 +949,11 @@ def _plot_curves(
     import matplotlib.pyplot as plt
 
     figure, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-    episodes = np.arange(1, config.episodes + 1)
     for method in config.grid_methods:  # per-episode curves: the grid's methods
         runs = summary[(map_label, method, user)]["runs"]
         for ax, key in zip(axes, ("curve_value", "curve_criterion"), strict=True):
             mean, half = _band(np.array([r[key] for r in runs], dtype=float))
+            episodes = np.arange(1, mean.size + 1)  # deep runs: fewer autonomous episodes
             (line,) = ax.plot(episodes, mean, label=method, linewidth=1.4)
             ax.fill_between(
                 episodes,

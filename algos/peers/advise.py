@@ -35,6 +35,15 @@ from algos.peers.bayesian_q import BayesianQ, NormalGammaPrior
 from algos.tabular import Transition
 
 
+def log_feedback_policy(delta: np.ndarray, allowed: np.ndarray, consistency: float) -> np.ndarray:
+    """``log P_F(a|s)`` up to a constant over one state's options, ``Delta`` its net feedback
+    counts: ``D_a log C + (sum_{j!=a} D_j) log(1-C)`` (the deep peer's too, so both read
+    feedback alike; inapplicable options count 0)."""
+    d = np.where(allowed, delta, 0).astype(float)
+    others = d.sum() - d
+    return d * math.log(consistency) + others * math.log(1.0 - consistency)
+
+
 class AdviseLearner(TabularPeer):
     """Bayesian Q-learning on the task reward, acting on ``pi ∝ P_Q * P_F``.
 
@@ -64,10 +73,8 @@ class AdviseLearner(TabularPeer):
         self.q = self.bql.mean  # the posterior means: the peer's point estimate of Q_T
 
     def log_feedback(self, state: int) -> np.ndarray:
-        """``log P_F(a|s)`` up to a constant: ``D_a log C + (sum_{j!=a} D_j) log(1-C)``."""
-        delta = np.where(self.mask[state], self.bias.counts[state], 0).astype(float)
-        others = delta.sum() - delta
-        return delta * math.log(self.consistency) + others * math.log(1.0 - self.consistency)
+        """``log P_F(a|s)`` up to a constant (:func:`log_feedback_policy`)."""
+        return log_feedback_policy(self.bias.counts[state], self.mask[state], self.consistency)
 
     def scores(self, state: int) -> np.ndarray:
         """``log(P_Q * P_F)`` up to a constant: the greedy policy maximises it."""

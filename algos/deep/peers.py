@@ -1,0 +1,315 @@
+"""Peers of our deep agent on the same SB3 agent: Deep TAMER+RL and deep policy shaping.
+
+Both are :class:`algos.deep.learner.DeepLearner` subclasses, so they drive the same
+:class:`algos.deep.smdp_dqn.SMDPDQN` (critics, replay buffer, training schedule,
+epsilon-greedy exploration) through the same guided loop, and hear the user only through
+the same command stream: the learner's bias table (``encourage``/``discourage``). Only
+where a command goes differs:
+
+* ours (``DeepLearner``): into the user-reward network, whose clamped reward trains ``Q_C``
+  (the unbounded peer is the same learner built with ``bounds=None``);
+* a :class:`DeepPeer`: into the peer's own model of the person (:meth:`DeepPeer.feedback`),
+  never into the reward network, so the peer's ``r_U`` is 0 and its composite critic learns
+  the task targets too. A peer acts on the task critic ``Q_T``, which no command reaches:
+  the papers' reinforcement learner learns from the environment's reward only.
+
+:class:`DeepTamerLearner` -- Deep TAMER (Warnell, Waytowich, Lawhern & Stone 2018, "Deep
+TAMER: Interactive Agent Shaping in High-Dimensional State Spaces", AAAI) as the human model
+of TAMER+RL action biasing (Knox & Stone 2010, the tabular :mod:`algos.peers.tamer`):
+
+* a network ``H(s, a)`` (the reward network's architecture, without its zero-sum
+  projection: ``H`` regresses the feedback itself) is fitted to each signal ``h`` (+1 per
+  command of an option, -1 per discourage) with Deep TAMER's importance weights: the events
+  ``j`` before the signal (0: the labelled option, 1, 2, ...: the options executed before it
+  in the episode) get credit ``w_j = integral of f_delay over event j's delays``, ``f_delay``
+  uniform on ``[0, W)`` options (:func:`algos.peers.tamer.credit_weights`), and the loss is
+
+      l(H) = w_j (H(s_j, a_j) - h) ** 2,
+
+  averaged over minibatches drawn from a feedback replay buffer of every credited event
+  ``(s_j, a_j, w_j, h)``; ``gradient_steps`` Adam steps follow each new batch of signals;
+* while the person trains (TAMER's session) the agent is greedy on ``H`` (ties: ``Q_T``);
+  after it, ``H`` is frozen and the agent is epsilon-greedy on
+  ``Q_T(s, a) + beta_t H(s, a)``, ``beta_t = beta_0 * decay ** t`` (``t``: options since the
+  session), as the tabular peer anneals.
+
+:class:`DeepAdviseLearner` -- policy shaping with Advise (Griffith et al. 2013, the tabular
+:mod:`algos.peers.advise`) on the deep agent: ``pi(a|s) ∝ P_Q(a|s) P_F(a|s)`` with
+``P_F`` Advise's feedback policy of the net counts ``Delta`` (C the assumed consistency).
+The deep agent has no Bayesian posterior over its values (the paper's learner is Bayesian
+Q-learning), so ``P_Q`` here is a Boltzmann softmax of the task critic,
+``P_Q(a|s) ∝ exp(Q_T(s, a) / T)`` with temperature ``T``: a stand-in for "the probability
+that ``a`` is optimal", not that probability.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+
+from algos.deep.learner import DeepLearner
+from algos.deep.policies import slots_to_actions
+from algos.deep.reward_net import UserRewardNet
+from algos.deep.smdp_dqn import SMDPDQN
+from algos.peers.advise import log_feedback_policy
+from algos.peers.tamer import credit_weights
+from algos.tabular import Transition, best_option
+from envs.deep_nav import EncodedModel
+
+
+class HumanModelNet(UserRewardNet):
+    """Deep TAMER's ``H(s, a)``: the reward network's encoder and slot head (last layer at
+    zero, so ``H = 0`` before any feedback), regressing the raw feedback (no zero-sum)."""
+
+    def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        """``H`` of every padded action, ``(batch, n_actions)``."""
+        obs = {k: v.float() for k, v in obs.items()}
+        return slots_to_actions(self.head(self.encoder(obs)))
+
+
+class DeepPeer(DeepLearner):
+    """A deep peer: ``DeepLearner``'s agent and training; a command is counted in the bias
+    table and handed to :meth:`feedback`, never to the reward network; acts epsilon-greedy on
+    :meth:`scores` (``Q_T`` unless a subclass says otherwise)."""
+
+    def add_command(self, state: int, action: int, kind: str) -> None:
+        """The bias table's hook: the command goes to the peer's model, not the reward net."""
+        if kind not in ("encourage", "discourage"):
+            raise ValueError(f"unknown command kind {kind!r}; known: encourage, discourage")
+        self.feedback(state, action, 1.0 if kind == "encourage" else -1.0)
+
+    def feedback(self, state: int, action: int, signal: float) -> None:
+        """One signal (+1 encourage, -1 discourage) on model option ``action`` in ``state``;
+        a peer that reads only the bias table's counts ignores it."""
+
+    def scores(self, state: int) -> np.ndarray:
+        """What the greedy choice maximises in ``state``: the task critic ``Q_T``."""
+        return self._q_values()[0][state]
+
+    def _allowed(self, state: int, mask: np.ndarray | None) -> np.ndarray:
+        allowed = self.mask[state] if mask is None else np.asarray(mask, dtype=bool)
+        if not allowed.any():
+            raise ValueError(f"no applicable option in state {state}")
+        return allowed
+
+    def act(self, state: int, mask: np.ndarray | None = None, explore: bool = True) -> int:
+        """Epsilon-greedy on :meth:`scores` among ``mask`` (default: applicable)."""
+        allowed = self._allowed(state, mask)
+        if explore and self.rng.random() < self.epsilon:
+            return int(self.rng.choice(np.flatnonzero(allowed)))
+        return best_option(self.scores(state), allowed)
+
+    def greedy(self, state: int) -> int:
+        """The greedy option on :meth:`scores` (ties: lowest index), consuming no randomness."""
+        return best_option(self.scores(state), self.mask[state])
+
+
+class DeepAdviseLearner(DeepPeer):
+    """Advise's ``pi ∝ P_Q * P_F`` with ``P_Q`` a softmax of ``Q_T`` at ``temperature``.
+
+    :param consistency: ``C`` in (0.5, 1): how often the user is assumed right.
+    :param temperature: ``T`` of ``P_Q ∝ exp(Q_T / T)``, in units of task value.
+    """
+
+    def __init__(
+        self,
+        agent: SMDPDQN,
+        encoded: EncodedModel,
+        epsilon: float = 0.3,
+        seed: int = 0,
+        *,
+        consistency: float = 0.8,
+        temperature: float = 0.02,
+    ) -> None:
+        super().__init__(agent, encoded, epsilon, seed)
+        if not 0.5 < consistency < 1.0:
+            raise ValueError(f"consistency C must be in (0.5, 1), got {consistency}")
+        if temperature <= 0:
+            raise ValueError(f"temperature T must be > 0, got {temperature}")
+        self.consistency = consistency
+        self.temperature = temperature
+
+    def scores(self, state: int) -> np.ndarray:
+        """``log(P_Q * P_F)`` up to a constant: ``Q_T / T + log P_F``."""
+        log_p_q = self._q_values()[0][state] / self.temperature
+        return log_p_q + log_feedback_policy(
+            self.bias.counts[state], self.mask[state], self.consistency
+        )
+
+    def policy(self, state: int, mask: np.ndarray | None = None) -> np.ndarray:
+        """``pi(.|s)`` over the options allowed by ``mask`` (0 elsewhere)."""
+        allowed = self._allowed(state, mask)
+        logits = np.where(allowed, self.scores(state), -np.inf)
+        weights = np.exp(logits - logits.max())
+        return weights / weights.sum()
+
+    def act(self, state: int, mask: np.ndarray | None = None, explore: bool = True) -> int:
+        """Sample ``pi`` (mixed with uniform by ``epsilon``); ``argmax pi`` when not exploring."""
+        allowed = self._allowed(state, mask)
+        if not explore:
+            return best_option(self.scores(state), allowed)
+        if self.rng.random() < self.epsilon:
+            return int(self.rng.choice(np.flatnonzero(allowed)))
+        return int(self.rng.choice(len(allowed), p=self.policy(state, allowed)))
+
+
+class DeepTamerLearner(DeepPeer):
+    """Deep TAMER's ``H`` while the person trains, then action biasing ``Q_T + beta_t H``.
+
+    :param weight: ``beta_0``.
+    :param decay: ``beta_t = beta_0 * decay ** t``, ``t`` options since the session ended.
+    :param credit_window: width ``W`` of the uniform delay density, in options.
+    :param learning_rate: Adam step size of ``H``.
+    :param gradient_steps: minibatch steps on the feedback replay after new signals.
+    :param batch_size: events per minibatch.
+    :param buffer_size: credited events the feedback replay keeps (the oldest go first).
+    """
+
+    def __init__(
+        self,
+        agent: SMDPDQN,
+        encoded: EncodedModel,
+        epsilon: float = 0.3,
+        seed: int = 0,
+        *,
+        weight: float = 1.0,
+        decay: float = 0.999,
+        credit_window: float = 2.0,
+        learning_rate: float = 1e-3,
+        gradient_steps: int = 4,
+        batch_size: int = 32,
+        buffer_size: int = 10_000,
+    ) -> None:
+        super().__init__(agent, encoded, epsilon, seed)
+        if weight < 0 or not 0 < decay <= 1:
+            raise ValueError(f"need weight >= 0 and decay in (0, 1], got {weight}, {decay}")
+        if learning_rate <= 0 or gradient_steps < 1 or batch_size < 1 or buffer_size < 1:
+            raise ValueError(
+                "need learning_rate > 0 and gradient_steps, batch_size, buffer_size >= 1; got "
+                f"{learning_rate}, {gradient_steps}, {batch_size}, {buffer_size}"
+            )
+        self.weight0 = weight
+        self.decay = decay
+        self.credit = credit_weights(credit_window)
+        self.gradient_steps = gradient_steps
+        self.batch_size = batch_size
+        self.buffer_size = buffer_size
+        space = agent.observation_space
+        assert isinstance(space, spaces.Dict), "the deep agent observes a Dict space"
+        with th.random.fork_rng(devices=[]):  # H's initial weights: by seed, not by history
+            th.manual_seed(seed)
+            self.h_net = HumanModelNet(space, **agent.reward_net_kwargs)
+        self.h_optimizer = th.optim.Adam(self.h_net.parameters(), lr=learning_rate)
+        self.h_rng = np.random.default_rng([seed, 1])
+        self.replay: list[tuple[int, int, float, float]] = []
+        """The feedback replay: credited events ``(state, option, w_j, h)``."""
+        self.in_session = True
+        self._session_end = 0
+        self._pending = False
+        self._h_cache: np.ndarray | None = None
+        self._history: list[tuple[int, int, int]] = []  # (s, a, s') of this episode
+
+    # --- the human model ---------------------------------------------------------------
+    @property
+    def weight(self) -> float:
+        """``beta_t = beta_0 * decay**t``, ``t`` options since the session ended."""
+        if self.in_session:
+            return float(self.weight0)
+        return float(self.weight0 * self.decay ** (self.updates - self._session_end))
+
+    def end_training_session(self) -> None:
+        """Fit ``H`` on the last signals, freeze it, and start biasing ``Q_T`` with it."""
+        if self.in_session:
+            self.h_values()
+            self.in_session = False
+            self._session_end = self.updates
+
+    def _events(self, state: int) -> list[tuple[int, int]]:
+        """The executed options of this episode up to ``state``, most recent first."""
+        if not self._history or self._history[-1][2] != state:
+            return []
+        return [(s, a) for s, a, _ in reversed(self._history)]
+
+    def feedback(self, state: int, action: int, signal: float) -> None:
+        """Credit the signal over the recent events into the replay (ignored after the session)."""
+        if not self.in_session:
+            return
+        events = [(state, action), *self._events(state)]
+        for (s, a), credit in zip(events, self.credit, strict=False):
+            if credit > 0:
+                self.replay.append((s, a, float(credit), signal))
+        del self.replay[: -self.buffer_size]
+        self._pending = True
+
+    def fit_h(self) -> float:
+        """``gradient_steps`` Adam steps on ``mean w_j (H(s_j,a_j) - h)**2`` over minibatches
+        of the feedback replay; returns the last loss."""
+        events = np.array(self.replay, dtype=np.float64).reshape(-1, 4)
+        loss = th.zeros(())
+        self.h_net.train()
+        for _ in range(self.gradient_steps):
+            rows = events[self.h_rng.integers(len(events), size=min(self.batch_size, len(events)))]
+            states = th.as_tensor(rows[:, 0], dtype=th.long)
+            actions = th.as_tensor(self.slots[rows[:, 0].astype(int), rows[:, 1].astype(int)])
+            obs = {key: value[states] for key, value in self._batch.items()}
+            predicted = th.gather(self.h_net(obs), 1, actions.long().reshape(-1, 1)).flatten()
+            credit = th.as_tensor(rows[:, 2], dtype=th.float32)
+            signal = th.as_tensor(rows[:, 3], dtype=th.float32)
+            loss = (credit * (predicted - signal) ** 2).mean()
+            self.h_optimizer.zero_grad()
+            loss.backward()
+            self.h_optimizer.step()
+        return float(loss.item())
+
+    def h_values(self) -> np.ndarray:
+        """``H`` of every (state, option), 0 on inapplicable options; fitted first when new
+        signals arrived, cached until the next ones."""
+        if self._pending:
+            self.fit_h()
+            self._pending = False
+            self._h_cache = None
+        if self._h_cache is None:
+            self.h_net.eval()
+            with th.no_grad():
+                values = self.h_net(self._batch).numpy()
+            self._h_cache = np.where(self.mask, np.take_along_axis(values, self.slots, 1), 0.0)
+        return self._h_cache
+
+    # --- acting ------------------------------------------------------------------------
+    def scores(self, state: int) -> np.ndarray:
+        """Action biasing after the session: ``Q_T + beta_t H``."""
+        return self._q_values()[0][state] + self.weight * self.h_values()[state]
+
+    def _h_greedy(self, state: int, allowed: np.ndarray, randomise: bool) -> int:
+        """``argmax_a H(s,a)`` over ``allowed``, ties by ``Q_T``, then at random (or lowest)."""
+        candidates = np.flatnonzero(allowed)
+        h = self.h_values()[state, candidates]
+        candidates = candidates[h == h.max()]
+        q = self._q_values()[0][state, candidates]
+        candidates = candidates[q == q.max()]
+        return int(self.rng.choice(candidates)) if randomise else int(candidates[0])
+
+    def act(self, state: int, mask: np.ndarray | None = None, explore: bool = True) -> int:
+        """Greedy on ``H`` in the session (TAMER), then epsilon-greedy on ``Q_T + beta_t H``."""
+        allowed = self._allowed(state, mask)
+        if self.in_session:
+            return self._h_greedy(state, allowed, randomise=explore)
+        return super().act(state, allowed, explore)
+
+    def greedy(self, state: int) -> int:
+        """``H``'s choice in the session, the biased ``argmax`` after it (no randomness)."""
+        if self.in_session:
+            return self._h_greedy(state, self.mask[state], randomise=False)
+        return super().greedy(state)
+
+    # --- learning ----------------------------------------------------------------------
+    def update(self, t: Transition) -> float:
+        """Train the agent on the executed option (``DeepLearner.update``) and remember it
+        for credit assignment; returns ``beta_t H(s, a)``, the bias of the choice."""
+        super().update(t)
+        if self._history and self._history[-1][2] != t.state:
+            self._history.clear()
+        self._history.append((t.state, t.action, t.next_state))
+        del self._history[: -len(self.credit)]
+        return self.weight * float(self.h_values()[t.state, t.action])

@@ -1,0 +1,158 @@
+"""The deep peers (algos.deep.peers) and deep methods in ``ugrl evaluate``."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+
+from algos.deep.learner import DeepLearner
+from algos.deep.peers import DeepAdviseLearner, DeepTamerLearner
+from algos.peers.tamer import credit_weights
+from algos.tabular import Transition
+from envs.deep_nav import EncodedModel
+from ugrl.config import load_config, with_learner
+from ugrl.evaluation import EvalConfig, run_evaluation
+from ugrl.experiments.common import Setup, build_setup
+
+SMALL_AGENT = {"learning_starts": 16, "batch_size": 16, "train_freq": 4, "features_dim": 16}
+
+
+@pytest.fixture(scope="module")
+def setup() -> Setup:
+    config = with_learner(load_config("configs/paper.yaml"), "deep")
+    deep = config.learner.deep.model_copy(
+        update={"agent": {**config.learner.deep.agent, **SMALL_AGENT}}
+    )
+    return build_setup(
+        config.model_copy(update={"learner": config.learner.model_copy(update={"deep": deep})})
+    )
+
+
+def encoded(learner: DeepLearner) -> EncodedModel:
+    return EncodedModel(
+        observations=learner.observations, slot_actions=learner.slots, mask=learner.mask
+    )
+
+
+def step(setup: Setup, state: int) -> Transition:
+    """The first applicable option of ``state`` as a transition (reward 0, not terminal)."""
+    model = setup.model
+    action = int(np.flatnonzero(model.mask[state])[0])
+    nxt = int(model.next_state[state, action])
+    return Transition(
+        state, action, 0.0, float(model.duration[state, action]), nxt, model.mask[nxt], False
+    )
+
+
+def test_tamer_credit_spreads_a_signal_over_the_recent_options(setup: Setup) -> None:
+    base = setup.learner
+    assert isinstance(base, DeepLearner)
+    tamer = DeepTamerLearner(base.agent, encoded(base), seed=0, credit_window=2.0)
+    first = step(setup, setup.model.start)
+    tamer.update(first)
+    state = first.next_state
+    action = int(np.flatnonzero(setup.model.mask[state])[-1])
+    tamer.encourage(state, action)
+    # event 0: the labelled option, event 1: the option executed just before it
+    assert tamer.replay == [(state, action, 0.5, 1.0), (first.state, first.action, 0.5, 1.0)]
+    assert tamer.bias.counts[state, action] == 1
+    assert tamer.agent.commands.n_commands == 0, "a peer's command never reaches the reward net"
+    tamer.update(step(setup, setup.model.start))  # a new episode: the history starts over
+    tamer.replay.clear()
+    tamer.discourage(setup.model.start, first.action)  # no executed option ends at the start
+    assert tamer.replay == [(setup.model.start, first.action, 0.5, -1.0)]
+    np.testing.assert_allclose(credit_weights(2.5), [0.4, 0.4, 0.2])
+
+
+def test_tamer_h_regresses_the_feedback_and_anneals_after_the_session(setup: Setup) -> None:
+    base = setup.learner
+    assert isinstance(base, DeepLearner)
+    tamer = DeepTamerLearner(
+        base.agent, encoded(base), seed=0, weight=2.0, decay=0.5, gradient_steps=50
+    )
+    state = setup.model.start
+    options = np.flatnonzero(setup.model.mask[state])
+    assert np.all(tamer.h_values() == 0), "H starts at 0 (last layer zero): ties go to Q_T"
+    q_task = tamer._q_values()[0][state]
+    assert tamer.greedy(state) == options[np.argmax(q_task[options])]
+    liked = int(options[-1])
+    tamer.encourage(state, liked)
+    h = tamer.h_values()[state]
+    assert h[liked] > 0.5 and h[liked] == h[options].max()
+    assert tamer.greedy(state) == liked and tamer.act(state) == liked  # TAMER: greedy on H
+    assert tamer.weight == 2.0
+    tamer.end_training_session()
+    tamer.encourage(state, int(options[0]))  # after the session: H is frozen
+    assert not tamer._pending
+    np.testing.assert_allclose(tamer.scores(state), tamer._q_values()[0][state] + 2.0 * h)
+    for _ in range(3):
+        tamer.update(step(setup, state))
+    assert tamer.weight == pytest.approx(2.0 * 0.5**3)
+    np.testing.assert_allclose(
+        tamer.scores(state), tamer._q_values()[0][state] + 2.0 * 0.5**3 * tamer.h_values()[state]
+    )
+
+
+def test_advise_multiplies_the_task_softmax_by_the_feedback_policy(setup: Setup) -> None:
+    base = setup.learner
+    assert isinstance(base, DeepLearner)
+    advise = DeepAdviseLearner(base.agent, encoded(base), seed=0, consistency=0.8, temperature=0.5)
+    state = setup.model.start
+    allowed = setup.model.mask[state]
+    options = np.flatnonzero(allowed)
+    q_task = advise._q_values()[0][state][options]
+    p_q = np.exp(q_task / 0.5) / np.exp(q_task / 0.5).sum()
+    np.testing.assert_allclose(advise.policy(state)[options], p_q)  # no feedback: P_F uniform
+    advise.encourage(state, int(options[0]))
+    advise.encourage(state, int(options[0]))
+    advise.discourage(state, int(options[1]))
+    delta = np.zeros(options.size)
+    delta[0], delta[1] = 2, -1
+    p_f = 0.8**delta * 0.2 ** (delta.sum() - delta)  # Griffith et al.: C^D (1-C)^(sum others)
+    expected = p_q * p_f / (p_q * p_f).sum()
+    np.testing.assert_allclose(advise.policy(state)[options], expected, rtol=1e-6)
+    assert advise.policy(state)[~allowed].sum() == 0
+    assert advise.greedy(state) == options[np.argmax(expected)]
+    assert advise.agent.commands.n_commands == 0, "feedback is not a reward for Advise"
+
+
+def test_a_tiny_grid_with_a_deep_method(tmp_path: Path) -> None:
+    config = EvalConfig.model_validate(
+        {
+            "seeds": 1,
+            "episodes": 6,
+            "command_episodes": 2,
+            "workers": 1,
+            "methods": ["ours", "deep_tamer"],
+            "users": ["helpful"],
+            "maps": [{"label": "default", "map": {"name": "default"}, "preferred": "via-007"}],
+            "learner": {"deep": {"agent": SMALL_AGENT, "episode_scale": 0.5}},
+        }
+    )
+    text = run_evaluation(config, tmp_path, command="pytest").read_text()
+    assert "| ours | tabular | helpful |" in text
+    assert "| deep_tamer | deep | helpful |" in text
+    assert "Deep methods (family `deep`): 4 episodes per run" in text
+    runs = json.loads((tmp_path / "results.json").read_text())["runs"]
+    deep = next(r for r in runs if r["method"] == "deep_tamer")
+    assert deep["family"] == "deep" and len(deep["curve_value"]) == deep["episodes"] == 4
+    assert deep["commands"] == 2  # the helpful user names the subgoal once per commanded episode
+
+
+def test_deep_methods_cannot_plan() -> None:
+    with pytest.raises(ValueError, match="deep_ours cannot plan"):
+        EvalConfig.model_validate(
+            {"methods": ["deep_ours"], "planned_methods": ["deep_ours"], "learner": {"planning": 5}}
+        )
+
+
+def test_h_starts_from_its_seed_not_the_global_generator(setup: Setup) -> None:
+    base = setup.learner
+    assert isinstance(base, DeepLearner)
+    first = DeepTamerLearner(base.agent, encoded(base), seed=3)
+    th.manual_seed(123)
+    second = DeepTamerLearner(base.agent, encoded(base), seed=3)
+    for a, b in zip(first.h_net.parameters(), second.h_net.parameters(), strict=True):
+        assert th.equal(a, b)
