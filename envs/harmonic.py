@@ -15,9 +15,10 @@ Why this form (measured, see ``envs/harmonic_bench.py``):
   noise), so ascending ``log u`` works until ``u`` underflows.
 * Past ``rescale_below`` (1e-200) the same factors are used again, in log space
   (``envs.log_triangular``): ``A`` is an M-matrix factorised without pivoting, so every
-  step of forward and back substitution adds positive terms, and doing it as log-sum-exp
-  gives ``log u`` exactly (to rounding) even where ``u`` is 1e-1000 or smaller, at the
-  cost of one more pass over the factors, with no re-solve and no new factorisation.
+  step of forward and back substitution adds positive terms; carried as a mantissa and a
+  power of two they give ``log u`` exactly (to rounding) even where ``u`` is 1e-1000 or
+  smaller, at the cost of one more pass over the factors, with no re-solve and no new
+  factorisation.
 * One factorisation per map: with ``A`` the 5-point Dirichlet Laplacian over all free cells
   (walls grounded), ``x = A^{-1} e_t`` is harmonic at every free cell except ``t``, so
   ``u = x / x_t`` is exactly the harmonic function with ``u(t) = 1``. One ``splu`` of ``A``

@@ -274,3 +274,31 @@ def test_log_space_solve_matches_the_linear_solve() -> None:
     np.testing.assert_allclose(solver.solve(b), np.log(lu.solve(b)), rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="non-negative"):
         solver.solve(-b)
+
+
+def test_log_space_solve_far_below_the_float_range() -> None:
+    """A 1-wide corridor of ``N`` cells, source at one end: ``4 x_i - x_{i-1} - x_{i+1} =
+    [i = 0]`` with ``x_N = 0`` has ``x_i = sinh((N - i) theta) / (4 sinh(N theta) -
+    sinh((N - 1) theta))``, ``cosh theta = 2``: down to ``log x`` of about -2600, far below
+    the smallest float (about -745), with zeros in the right-hand side."""
+    from envs.harmonic import laplacian, splu_laplacian
+    from envs.log_triangular import LogTriangularSolver
+
+    n = 2000
+    free = np.zeros((3, n + 2), dtype=bool)
+    free[1, 1 : n + 1] = True
+    a, _ = laplacian(free)
+    solver = LogTriangularSolver.from_lu(splu_laplacian(a))
+    b = np.zeros(n)
+    b[0] = 1.0
+    theta = np.arccosh(2.0)
+
+    def log_sinh(m: np.ndarray) -> np.ndarray:
+        return m * theta + np.log1p(-np.exp(-2 * m * theta)) - np.log(2.0)
+
+    i = np.arange(n)
+    denominator = np.log(4 * np.exp(log_sinh(np.array(n)) - log_sinh(np.array(n - 1))) - 1)
+    exact = log_sinh(n - i) - log_sinh(np.array(n - 1)) - denominator
+    got = solver.solve(b)
+    assert got.min() < -2500
+    np.testing.assert_allclose(got, exact, rtol=1e-12)
