@@ -29,6 +29,7 @@ from algos.value_iteration import (
     policy_values,
     task_optimal,
     task_q_values,
+    uncovered_states,
     weighted_horizon,
 )
 from envs.smdp import OptionModel
@@ -88,6 +89,9 @@ class Certificate:
     corners: int
     """Corners of the ``[l, u]`` box evaluated."""
     exhaustive: bool
+    uncovered: tuple[int, ...] = ()
+    """Non-goal states with optimal task value 0 (no option applies, or the goal is out of
+    reach): nothing is kept or claimed there (:func:`algos.value_iteration.uncovered_states`)."""
 
     @property
     def horizon_ok(self) -> bool:
@@ -179,4 +183,5 @@ def certify(
         h_w=weighted_horizon(model, gamma, adversary.q_task),
         corners=adversary.evaluated,
         exhaustive=n <= exhaustive,
+        uncovered=uncovered_states(model, adversary.q_task),
     )

@@ -112,6 +112,8 @@ def run_episode(
         if queued:
             action = queued.pop(0)
         else:
+            if not mask.any():
+                raise ValueError(env.no_option_reason(state))
             action = learner.act(state, mask, explore)
             command = user.command(
                 Decision(episode, step, model.state_names[state], model.action_name(action), model)

@@ -183,6 +183,14 @@ def task_q_values(model: OptionModel, gamma: float) -> np.ndarray:
     return q_values(model, gamma, model.task_reward(gamma))
 
 
+def uncovered_states(model: OptionModel, q_task: np.ndarray) -> tuple[int, ...]:
+    """Non-goal states whose optimal task value is 0: no option applies there, or no route of
+    options reaches the goal. A fraction of the optimum "from every start" says nothing of
+    them, so the guarantee's reports list them instead."""
+    v_star = masked_max(q_task, model.mask)
+    return tuple(s for s in range(model.n_states) if s != model.goal and not v_star[s] > 0)
+
+
 @dataclass(frozen=True)
 class Rollout:
     """A greedy rollout: the states visited and what it achieved."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import tempfile
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
@@ -44,6 +44,9 @@ class GridMap:
         defines the state and option indices of every env built on the map).
     :param start: name of the via point where episodes start.
     :param goal: name of the via point the navigation task must reach.
+    :param source: where the map came from (its file, or the generator call), and ``lines``
+        the 1-based line of each entry there (keys ``"start"``, ``"goal"``, ``"grid"``,
+        ``"via <name>"``): so an error found later (clearance, no option) names file:line.
     """
 
     name: str
@@ -51,6 +54,8 @@ class GridMap:
     via_points: dict[str, Cell]
     start: str
     goal: str
+    source: str = ""
+    lines: Mapping[str, int] = field(default_factory=dict)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -60,15 +65,20 @@ class GridMap:
     def via_names(self) -> tuple[str, ...]:
         return tuple(self.via_points)
 
+    def where(self, key: str | None = None) -> str:
+        """``source:line`` of entry ``key`` (``"via start"``, ``"goal"``, ...), else ``source``;
+        ``map NAME`` for a map built in code: the locus an error about the map names."""
+        origin = self.source or f"map {self.name!r}"
+        line = self.lines.get(key) if key is not None else None
+        return f"{origin}:{line}" if line else origin
+
     def index_of(self, via: str) -> int:
         """Index of a via point; raises ``KeyError`` naming the unknown point and the known ones."""
         try:
             return self.via_names.index(via)
         except ValueError:
             known = ", ".join(self.via_names)
-            raise KeyError(
-                f"unknown via point {via!r} on map {self.name!r}; known: {known}"
-            ) from None
+            raise KeyError(f"{self.where()}: unknown via point {via!r}; known: {known}") from None
 
     def wall_distance(self) -> np.ndarray:
         """Euclidean distance from each cell centre to the nearest obstacle cell centre.
@@ -130,15 +140,16 @@ def bfs_distances(walls: np.ndarray, source: Cell) -> np.ndarray:
 
 
 def validate(
-    grid_map: GridMap, *, source: str = "<map>", lines: Mapping[str, int] | None = None
+    grid_map: GridMap, *, source: str | None = None, lines: Mapping[str, int] | None = None
 ) -> None:
     """Check the rules every map obeys; raise :class:`MapError` naming the first broken one.
 
     Shared by the parser and the generator, so a drawn map and a generated one are held to
-    the same rules. ``lines`` lets the parser point at the offending line: keys ``"start"``,
-    ``"goal"``, ``"grid"`` and ``"via <name>"`` map to 1-based line numbers in ``source``.
+    the same rules. Errors name ``source`` and the offending line of ``lines`` (default: the
+    map's own :attr:`GridMap.source` and :attr:`GridMap.lines`).
     """
-    where = lines or {}
+    source = source if source is not None else grid_map.source or "<map>"
+    where = grid_map.lines if lines is None else lines
 
     def fail(problem: str, key: str | None = None) -> MapError:
         line = where.get(key) if key is not None else None
@@ -264,16 +275,18 @@ def parse_map(text: str, source: str = "<string>") -> GridMap:
                     f"(use '{WALL}' for wall, '{FREE}' for free)",
                 )
 
+    lines = {"start": header["start"][1], "goal": header["goal"][1], "grid": grid_line}
+    lines.update({f"via {via}": number for via, number in via_lines.items()})
     grid_map = GridMap(
         name=header["name"][0],
         walls=np.array([[symbol == WALL for symbol in row] for row in rows], dtype=bool),
         via_points=vias,
         start=header["start"][0],
         goal=header["goal"][0],
+        source=source,
+        lines=lines,
     )
-    lines = {"start": header["start"][1], "goal": header["goal"][1], "grid": grid_line}
-    lines.update({f"via {via}": number for via, number in via_lines.items()})
-    validate(grid_map, source=source, lines=lines)
+    validate(grid_map)
     return grid_map
 
 
@@ -309,7 +322,7 @@ def save_map(grid_map: GridMap, path: str | os.PathLike[str], comment: str | Non
     The text goes to a temporary file in the target's directory (same file system) and is
     moved into place with ``os.replace``.
     """
-    validate(grid_map, source=str(path))
+    validate(grid_map, source=str(path), lines={})
     target = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
@@ -447,8 +460,9 @@ def generate_map(
         via_points={"start": start_cell, **{v: cell for cell, v in names.items()}},
         start="start",
         goal=names[goal_cell],
+        source=f"generate_map(size={size!r}, seed={seed})",
     )
-    validate(grid_map, source=f"generate_map(size={size!r}, seed={seed})")
+    validate(grid_map)
     return grid_map
 
 

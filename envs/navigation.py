@@ -50,8 +50,9 @@ class ViaPointNavEnv(gym.Env[np.int64, np.int64]):
     through the discount ``gamma ** tau``.
 
     ## Starting State
-    The map's start via point, or a uniformly random non-goal via point with
-    ``random_start=True``, or ``options={"start": name}`` in ``reset``.
+    The map's start via point, or with ``random_start=True`` a uniformly random non-goal via
+    point where some option applies (a stranded one could only refuse every option), or
+    ``options={"start": name}`` in ``reset``.
 
     ## Episode End
     ``terminated`` on reaching the goal; ``truncated`` after ``max_options`` options. The
@@ -89,6 +90,7 @@ class ViaPointNavEnv(gym.Env[np.int64, np.int64]):
             self.gmap, clearance, option_range, speed, goal_reward
         )
         self.clearance = clearance
+        self.option_range = option_range
         self.speed = speed
         self.max_options = max_options
         self.refusal_duration = refusal_duration
@@ -108,6 +110,8 @@ class ViaPointNavEnv(gym.Env[np.int64, np.int64]):
         self._applicable: list[list[bool]] = masks.tolist()
         self._names = tuple(self.model.action_name(a) for a in range(self.model.n_actions))
         self._observations = tuple(np.int64(s) for s in range(self.model.n_states))
+        stranded = {*self.model.stranded, self.model.goal}
+        self._starts = [s for s in range(self.model.n_states) if s not in stranded]
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -115,14 +119,44 @@ class ViaPointNavEnv(gym.Env[np.int64, np.int64]):
         super().reset(seed=seed)
         if options and "start" in options:
             self.state = self.model.state_index(options["start"])
-        elif self.random_start:
-            starts = [s for s in range(self.model.n_states) if s != self.model.goal]
-            self.state = int(self.np_random.choice(starts))
+        elif self.random_start and self._starts:
+            self.state = int(self.np_random.choice(self._starts))
         else:
             self.state = self.model.start
         self.options_taken = 0
         self.last_path = None
         return self._observations[self.state], {"action_mask": self.action_masks()}
+
+    def no_option_reason(self, state: int) -> str:
+        """Why no option applies at ``state``, for a person: the via point with its file:line,
+        the nearest other via point's straight-line distance, ``option_range`` and
+        ``clearance`` (the settings that decide which options apply)."""
+        name = self.model.state_names[state]
+        here = np.array(self.gmap.via_points[name], dtype=float)
+        nearest = min(
+            (
+                (float(np.hypot(*(np.array(cell, dtype=float) - here))), other)
+                for other, cell in self.gmap.via_points.items()
+                if other != name
+            ),
+            default=None,
+        )
+        head = f"{self.gmap.where(f'via {name}')}: no applicable option at via point {name!r}"
+        if nearest is None:
+            return f"{head}: the map has no other via point"
+        distance, other = nearest
+        if distance > self.option_range:
+            why = f"beyond env.option_range = {self.option_range:g}"
+        else:
+            why = (
+                f"within env.option_range = {self.option_range:g}, but no controller finds a "
+                f"path to any via point that keeps env.clearance = {self.clearance:g} cells "
+                "from the walls and is at most option_range long"
+            )
+        return (
+            f"{head}: the nearest via point, {other!r}, is {distance:.1f} cells away "
+            f"(straight line), {why}"
+        )
 
     def action_masks(self) -> np.ndarray:
         """Applicable options in the current state (``bool`` array of ``n_actions``, a copy:

@@ -22,7 +22,7 @@ import numpy as np
 
 from envs.harmonic import HarmonicController
 from envs.line import LineController
-from envs.maps import GridMap
+from envs.maps import GridMap, MapError
 from envs.supervisor import SafetySupervisor
 
 PRIMITIVES: tuple[str, ...] = ("harmonic", "line")
@@ -175,6 +175,12 @@ class OptionModel:
             raise KeyError(f"unknown via point {name!r}; known: {', '.join(self.state_names)}")
         return self.state_names.index(name)
 
+    @property
+    def stranded(self) -> tuple[int, ...]:
+        """Non-goal states where no option applies: an episode there cannot go on, and no
+        guarantee is claimed from them."""
+        return tuple(s for s, row in enumerate(self.mask) if s != self.goal and not row.any())
+
     def task_reward(self, gamma: float) -> np.ndarray:
         """Goal-only task reward per (state, option), valued at the option's start.
 
@@ -267,9 +273,9 @@ def _build(
     supervisor = SafetySupervisor(gmap.walls, clearance)
     for name, cell in gmap.via_points.items():
         if not supervisor.safe[cell]:
-            raise ValueError(
-                f"via point {name!r} at {cell} on map {gmap.name!r} violates the clearance "
-                f"of {clearance} cells"
+            raise MapError(
+                f"{gmap.where(f'via {name}')}: via point {name!r} at {cell} is within "
+                f"env.clearance = {clearance} cells of a wall (map {gmap.name!r})"
             )
     controllers: dict[str, HarmonicController | LineController] = {
         "harmonic": HarmonicController(supervisor),

@@ -1,9 +1,10 @@
 """Reproduce, as a new user trying to break it would, each robustness problem listed for
 ugrl: kills during a checkpoint, two runs on one folder, tampered logs, hostile websocket
-messages, bad options, crafted pickles, an unbounded queue, file modes and overwritten
-outputs. Each probe runs the code of ``--repo`` (its packages first on ``PYTHONPATH``) in
-subprocesses and records the exit status and the last lines of output, so the same script
-measures a tree before and after a change.
+messages, bad options, crafted pickles, an unbounded queue, refused subgoals and via points
+no option reaches, file modes and overwritten outputs. Each probe runs the code of
+``--repo`` (its packages first on ``PYTHONPATH``) in subprocesses and records the exit
+status and the last lines of output, so the same script measures a tree before and after a
+change.
 
 Usage: ``python scripts/probe_robustness.py --repo . --out results/probe.json``
 (a few minutes on 2 CPU cores). Each kill is a fault injected at the K-th ``rename`` or
@@ -139,7 +140,7 @@ class Probe:
         self.env = {**os.environ, "PYTHONPATH": str(repo), "PYTHONDONTWRITEBYTECODE": "1"}
         self.results: list[dict[str, Any]] = []
 
-    def run(self, args: list[str], timeout: float = 300) -> dict[str, Any]:
+    def run(self, args: list[str], timeout: float = 300, lines: int = 4) -> dict[str, Any]:
         rc: int | str
         try:
             done = subprocess.run(
@@ -154,10 +155,10 @@ class Probe:
             out, rc = done.stdout + done.stderr, done.returncode
         except subprocess.TimeoutExpired as err:
             out, rc = _text(err.stdout) + _text(err.stderr), "timeout"
-        return {"rc": rc, "traceback": "Traceback" in out, "tail": _tail(out, 4)}
+        return {"rc": rc, "traceback": "Traceback" in out, "tail": _tail(out, lines)}
 
-    def ugrl(self, *args: str, timeout: float = 300) -> dict[str, Any]:
-        return self.run(["-m", "ugrl.cli", *args], timeout)
+    def ugrl(self, *args: str, timeout: float = 300, lines: int = 4) -> dict[str, Any]:
+        return self.run(["-m", "ugrl.cli", *args], timeout, lines)
 
     def record(self, bullet: str, case: str, result: dict[str, Any]) -> None:
         self.results.append({"bullet": bullet, "case": case, **result})
@@ -431,6 +432,100 @@ def queue(p: Probe) -> None:
     )
 
 
+CLOSET = """name: closet
+start: start
+goal: goal
+via: start 15 3
+via: mid 10 6
+via: goal 3 5
+via: closet 3 14
+via: closet2 4 17
+grid:
+""" + "\n".join(
+    "#" * 20
+    if r in (0, 19)
+    else ("#" + "." * 11 + "#" + "." * 6 + "#" if r < 7 else "#" + "." * 11 + "#" * 8)
+    if r < 8
+    else "#" + "." * 18 + "#"
+    for r in range(20)
+)
+"""A room with a walled-in closet: no route of options from the start reaches ``closet``."""
+
+
+UNCHECKED_SUBGOAL = """
+import sys
+from pathlib import Path
+from ugrl.config import load_config
+from ugrl.experiments.subgoal import run_subgoal
+try:
+    config = load_config(sys.argv[1], check_via_points=False)
+except TypeError:  # a tree whose loader has no via-point check
+    config = load_config(sys.argv[1])
+metrics = run_subgoal(config, Path(sys.argv[2]))
+print("refused_commands:", metrics.get("refused_commands", "absent"))
+print("premise_failed:", metrics.get("premise_failed", "absent"))
+"""
+
+
+def _corridor(vias: str) -> str:
+    """A 9x70 corridor map with ``vias`` ('via: NAME ROW COL' lines)."""
+    grid = ["#" * 70] + ["#" + "." * 68 + "#"] * 7 + ["#" * 70]
+    return "name: corridor\nstart: start\ngoal: goal\n" + vias + "grid:\n" + "\n".join(grid)
+
+
+def _metrics_refusals(out: Path) -> str:
+    """What ``out/metrics.json`` says of refusals (``-`` when none was written)."""
+    if not (out / "metrics.json").exists():
+        return "metrics.json: not written"
+    metrics = json.loads((out / "metrics.json").read_text())
+    return (
+        f"metrics.json: refused_commands={metrics.get('refused_commands', 'absent')!s:.160}, "
+        f"premise_failed={metrics.get('premise_failed', 'absent')!s:.160}"
+    )
+
+
+def refusals(p: Probe) -> None:
+    bullet = "9 refusals"
+    base = yaml.safe_load((p.repo / "configs" / "paper.yaml").read_text())
+    base["subgoal"].update(train_episodes=20, after_episodes=10)
+    del base["loop"]  # the subgoal section alone (the loop's via points are not on these maps)
+    maps = {
+        "closet": CLOSET + "\n",
+        "corridor": _corridor("via: start 4 3\nvia: near 4 45\nvia: goal 4 65\n") + "\n",
+        "tight": _corridor("via: start 4 3\nvia: near 1 45\nvia: goal 4 65\n") + "\n",
+    }
+    cases = {
+        "subgoal no route reaches (closet map)": ("closet", "closet"),
+        "subgoal = the start (default map)": (None, "start"),
+        "start with no option within option_range (corridor map)": ("corridor", "near"),
+        "via point within the clearance of a wall (tight map)": ("tight", "near"),
+    }
+    for case, (name, subgoal) in cases.items():
+        data = json.loads(json.dumps(base))
+        if name is not None:
+            path = p.work / f"{name}.txt"
+            path.write_text(maps[name], encoding="utf-8")
+            data["map"] = {"path": str(path)}
+        data["subgoal"]["subgoal"] = subgoal
+        config = p.work / f"refuse-{name or 'default'}-{subgoal}.yaml"
+        config.write_text(yaml.safe_dump(data), encoding="utf-8")
+        out = p.work / f"refuse-{name}-{subgoal}"
+        result = p.ugrl("reproduce", "subgoal", "--config", str(config), "--out", str(out))
+        result["tail"] += "\n" + _metrics_refusals(out)
+        p.record(bullet, f"reproduce subgoal: {case}", result)
+        if name in ("closet", "corridor"):
+            guarantee = p.ugrl("guarantee", str(config), lines=12)
+            guarantee["tail"] = "\n".join(
+                line
+                for line in guarantee["tail"].splitlines()
+                if any(word in line for word in ("every start", "claimed", "error"))
+            )
+            p.record(bullet, f"guarantee: {case}", guarantee)
+        if name is None:
+            api = p.run(["-c", UNCHECKED_SUBGOAL, str(config), str(out) + "-api"])
+            p.record(bullet, f"run_subgoal without the load check: {case}", api)
+
+
 def outputs(p: Probe) -> None:
     bullet = "9 outputs"
     data = yaml.safe_load((p.repo / "configs" / "paper.yaml").read_text())
@@ -467,6 +562,7 @@ PROBES = {
     "options": options,
     "pickles": pickles,
     "queue": queue,
+    "refusals": refusals,
     "outputs": outputs,
 }
 

@@ -21,9 +21,9 @@ def _guarantee(args: argparse.Namespace) -> int:
 
         return smdp_guarantee_command(args)
     from algos.value_iteration import weighted_horizon
-    from ugrl.experiments.common import build_setup
+    from ugrl.experiments.common import build_setup, uncovered_starts
 
-    config = load_config(args.config)
+    config = load_config(args.config, check_via_points=False)  # listed below, not refused
     setup = build_setup(config)
     gamma = config.learner.gamma
     guarantee = setup.bounds.guarantee(gamma)
@@ -38,7 +38,11 @@ def _guarantee(args: argparse.Namespace) -> int:
     )
     if not config.user_reward.bounded:
         print("WARNING: bounded=false: the clamp is removed and NOTHING below holds")
-    print(f"task value kept from every start: >= {guarantee.value_fraction:.4f} of the optimum")
+    uncovered = uncovered_starts(setup)
+    starts = f"every start but the {len(uncovered)} below" if uncovered else "every start"
+    print(f"task value kept from {starts}: >= {guarantee.value_fraction:.4f} of the optimum")
+    for line in uncovered:
+        print(f"  not claimed: {line}")
     print(f"extra path duration at most:      {guarantee.extra_duration:.2f} time units")
     print(
         "a user-preferred option is adopted when its task gap is below "
@@ -72,15 +76,30 @@ def _reproduce(args: argparse.Namespace) -> int:
         config = config.model_copy(update={"learner": learner})
     run = _experiment(args.experiment)
     if not args.seeds:
-        for key, value in run(config, Path(args.out)).items():
+        metrics = run(config, Path(args.out))
+        for key, value in metrics.items():
             print(f"{key}: {value}")
-        return 0
+        return _premise(metrics, "")
     per_seed = {
         seed: run(config.model_copy(update={"seed": seed}), Path(args.out) / f"seed-{seed}")
         for seed in args.seeds
     }
     print(headline_table(args.experiment, per_seed))
-    return 0
+    return max(_premise(metrics, f"seed {seed}: ") for seed, metrics in per_seed.items())
+
+
+PREMISE_FAILED = 3
+"""Exit status of ``ugrl reproduce`` when the experiment ran but its premise failed (a
+refused command: ``metrics.json`` names it); 2 is bad input, refused before any run."""
+
+
+def _premise(metrics: dict[str, Any], label: str) -> int:
+    """0, or :data:`PREMISE_FAILED` after saying on stderr what the metrics cannot claim."""
+    failed = metrics.get("premise_failed")
+    if not failed:
+        return 0
+    print(f"ugrl: premise failed: {label}{failed}", file=sys.stderr)
+    return PREMISE_FAILED
 
 
 def _demo(args: argparse.Namespace) -> int:

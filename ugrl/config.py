@@ -230,11 +230,36 @@ def load_yaml_model(path: str | Path, schema: type[ConfigT]) -> ConfigT:
         raise ConfigError(f"{path}: invalid config: {problems}") from None
 
 
-def load_config(path: str | Path, learner: str | None = None) -> RunConfig:
+def load_config(
+    path: str | Path, learner: str | None = None, *, check_via_points: bool = True
+) -> RunConfig:
     """Read and validate a run config (``configs/paper.yaml`` and the like); ``learner``
-    (``"tabular"`` or ``"deep"``, the CLI's ``--learner``) overrides ``learner.kind``."""
+    (``"tabular"`` or ``"deep"``, the CLI's ``--learner``) overrides ``learner.kind``.
+
+    With ``check_via_points`` the map's option model is built and a config whose experiments
+    cannot run on it (a start with no option, a subgoal or loop via point unknown or out of
+    reach: :func:`ugrl.experiments.common.via_point_problems`) is refused here, naming them,
+    not at run time. ``ugrl guarantee`` reads without it: it lists such via points instead.
+    """
     config = load_yaml_model(path, RunConfig)
+    if check_via_points:
+        _check_via_points(config, path)
     return config if learner is None else with_learner(config, learner)
+
+
+def _check_via_points(config: RunConfig, path: str | Path) -> None:
+    # the experiment helpers import this module: imported here, at read time
+    from ugrl.experiments.common import via_point_problems
+
+    try:
+        problems = via_point_problems(config)
+    except (KeyError, ValueError) as err:  # the map cannot be read or built
+        message = err.args[0] if isinstance(err, KeyError) and err.args else err
+        raise ConfigError(f"{path}: map: {message}") from None
+    if problems:
+        raise ConfigError(
+            f"{path}: the map cannot run this config's experiments:\n  " + "\n  ".join(problems)
+        )
 
 
 def with_learner(config: RunConfig, kind: str) -> RunConfig:

@@ -100,10 +100,20 @@ def certify_file(spec: SmdpFile) -> Certificate:
     return certify(model, spec.gamma, UserRewardBounds(spec.lam, spec.kappa, horizon))
 
 
+def _uncovered_lines(model: OptionModel, uncovered: tuple[int, ...]) -> list[str]:
+    """One line per state the guarantee says nothing of, with why (no option, or no route)."""
+    return [
+        f"{model.state_names[s]}: "
+        + ("no applicable option" if s in model.stranded else "no route of options to the goal")
+        for s in uncovered
+    ]
+
+
 def smdp_guarantee_command(args: argparse.Namespace) -> int:
     """The ``--smdp`` branch of ``ugrl guarantee``: print, and exit 0 / 1 as it holds."""
     spec = read_smdp(args.smdp)
     cert = certify_file(spec)
+    model = spec.model()
     if args.json:
         print(
             json.dumps(
@@ -116,11 +126,12 @@ def smdp_guarantee_command(args: argparse.Namespace) -> int:
                     "corners": cert.corners,
                     "exhaustive": cert.exhaustive,
                     "holds": cert.holds,
+                    "no_option": [model.state_names[s] for s in model.stranded],
+                    "uncovered": [model.state_names[s] for s in cert.uncovered],
                 }
             )
         )
         return 0 if cert.holds else 1
-    model = spec.model()
     print(
         f"SMDP {args.smdp}: {model.n_states} states, {int(model.mask.sum())} options, "
         f"{'deterministic' if model.deterministic else 'stochastic'} outcomes, gamma={spec.gamma}"
@@ -133,6 +144,10 @@ def smdp_guarantee_command(args: argparse.Namespace) -> int:
         )
     search = "every corner" if cert.exhaustive else "a local search over corners"
     print(f"guaranteed fraction of the task value:  {cert.bound:.4f}")
+    if cert.uncovered:
+        print(f"not claimed from {len(cert.uncovered)} state(s) of optimal task value 0:")
+        for line in _uncovered_lines(model, cert.uncovered):
+            print(f"  {line}")
     print(
         f"worst kept fraction found ({search} of the [l, u] box, {cert.corners} corners): "
         f"{cert.worst_kept:.4f} from {model.state_names[cert.worst_start]}"

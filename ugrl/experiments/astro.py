@@ -26,6 +26,10 @@ same high- and low-level feedback (discourages the options of ``too_close``; fla
 harmonic options where a line is applicable): the interventions per run fall as the bias
 and the learned values take over. A last repetition without any user input is the "repeated
 run" of the paper. Durations are compared with the exact shortest (value iteration).
+
+Every refused command is listed in the metrics with its reason (``refused_commands``); a
+refused intervention of the first run sets ``premise_failed``: that run is then not the
+paper's sequence.
 """
 
 from __future__ import annotations
@@ -144,7 +148,7 @@ class AstroUser:
 
 def run_astro(config: RunConfig, out: Path) -> dict[str, Any]:
     """Run the scenario; write ``metrics.json``, ``figure.png`` and ``commands.jsonl``."""
-    from ugrl.experiments.common import build_setup, write_json
+    from ugrl.experiments.common import build_setup, premise_failed, refused_commands, write_json
 
     if config.astro is None:
         raise ValueError("the config has no 'astro' section")
@@ -187,6 +191,7 @@ def run_astro(config: RunConfig, out: Path) -> dict[str, Any]:
         )
         episode += 1
     repeated = runs[-1]
+    refused = refused_commands(log)
     metrics: dict[str, Any] = {
         "first_run": sequence,
         "first_run_duration": first.duration,
@@ -209,6 +214,11 @@ def run_astro(config: RunConfig, out: Path) -> dict[str, Any]:
         "clamp_rate": setup.learner.clamp_rate,
         "learner": setup.kind,
         "seed": config.seed,
+        "refused_commands": refused,
+        "premise_failed": premise_failed(
+            [r for r in refused if r["episode"] == 0],
+            "the first run is not the paper's sequence: its metrics say nothing of it",
+        ),
     }
     write_json(out / "metrics.json", metrics)
     _figure(setup, first, repeated, out / "figure.png")

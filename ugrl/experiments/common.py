@@ -23,8 +23,9 @@ from algos.guided import EpisodeResult, run_episode
 from algos.learner import GuidedLearner
 from algos.tabular import SMDPQLearner
 from algos.user_reward import TabularUserReward
-from algos.value_iteration import Rollout, greedy_rollout, task_q_values
+from algos.value_iteration import Rollout, greedy_rollout, task_q_values, uncovered_states
 from envs.command_log import CommandLog
+from envs.commands import command_to_dict
 from envs.maps import GridMap, bundled_map, generate_map, load_map
 from envs.navigation import ViaPointNavEnv
 from envs.smdp import OptionModel
@@ -101,10 +102,10 @@ class Setup:
         ]
 
 
-def build_setup(config: RunConfig, bounded: bool | None = None, beta: float | None = None) -> Setup:
-    """Build a run; ``bounded``/``beta`` override the config (for the clamp-removed peer)."""
-    env_cfg, learn_cfg, reward_cfg = config.env, config.learner, config.user_reward
-    env = ViaPointNavEnv(
+def build_env(config: RunConfig) -> ViaPointNavEnv:
+    """The navigation env of a run config (its ``map`` and ``env`` sections)."""
+    env_cfg = config.env
+    return ViaPointNavEnv(
         resolve_map(config.map),
         clearance=env_cfg.clearance,
         option_range=env_cfg.option_range,
@@ -113,6 +114,12 @@ def build_setup(config: RunConfig, bounded: bool | None = None, beta: float | No
         max_options=env_cfg.max_options,
         random_start=env_cfg.random_start,
     )
+
+
+def build_setup(config: RunConfig, bounded: bool | None = None, beta: float | None = None) -> Setup:
+    """Build a run; ``bounded``/``beta`` override the config (for the clamp-removed peer)."""
+    learn_cfg, reward_cfg = config.learner, config.user_reward
+    env = build_env(config)
     env.reset(seed=config.seed)
     optimal_q = task_q_values(env.model, learn_cfg.gamma)
     bounds = reward_cfg.bounds(reward_cfg.resolve_horizon([env.model], learn_cfg.gamma))
@@ -135,6 +142,106 @@ def build_setup(config: RunConfig, bounded: bool | None = None, beta: float | No
         planning=learn_cfg.planning,
     )
     return Setup(config, env, bias, user_reward, learner, bounds, optimal_q)
+
+
+def via_point_problems(config: RunConfig) -> list[str]:
+    """What makes the config's experiments impossible on its option model, one line each: a
+    start where no option applies, and subgoal or loop via points that are unknown, the
+    goal of a loop (terminal), or out of reach of every route of options. Read when the
+    config is loaded (:func:`ugrl.config.load_config`), so a run never starts on them."""
+    env = build_env(config)
+    model = env.model
+    problems = []
+    if model.start in model.stranded:
+        problems.append(f"map: {env.no_option_reason(model.start)}")
+    start = model.state_names[model.start]
+    if config.subgoal is not None:
+        target = config.subgoal.subgoal
+        if target == start:
+            problems.append(
+                f"subgoal.subgoal: {target!r} is the map's start, where the subgoal is given: "
+                "a subgoal where the robot already is is refused"
+            )
+        else:
+            problems += _route_problems(env, "subgoal.subgoal", [(start, target)])
+    if config.loop is not None:
+        a, b = config.loop.loop
+        key = "loop.loop"
+        if a == b:
+            problems.append(f"{key}: a loop needs two different via points, got {a!r} twice")
+        elif model.state_names[model.goal] in (a, b):
+            problems.append(
+                f"{key}: {model.state_names[model.goal]!r} is the goal, where an episode ends: "
+                "a loop cannot pass through it"
+            )
+        else:
+            legs = [(a, b), (b, a)] if start in (a, b) else [(start, a), (a, b), (b, a)]
+            problems += _route_problems(env, key, legs)
+    return problems
+
+
+def _route_problems(env: ViaPointNavEnv, key: str, legs: list[tuple[str, str]]) -> list[str]:
+    """Unknown via points of ``legs`` (once each), else the legs no route of options covers."""
+    model = env.model
+    unknown = [
+        n for n in dict.fromkeys(v for leg in legs for v in leg) if n not in model.state_names
+    ]
+    if unknown:
+        known = ", ".join(model.state_names)
+        return [f"{key}: unknown via point {name!r} (known: {known})" for name in unknown]
+    problems = []
+    for source, target in legs:
+        try:
+            model.route(model.state_index(source), model.state_index(target))
+        except ValueError:
+            problems.append(
+                f"{key}: no route of options from {source!r} to {target!r} "
+                f"({env.gmap.where(f'via {target}')}) within env.option_range = "
+                f"{env.option_range:g} and env.clearance = {env.clearance:g}"
+            )
+    return problems
+
+
+def uncovered_starts(setup: Setup) -> list[str]:
+    """The via points the guarantee says nothing of, one line each with why: those where no
+    option applies (:meth:`ViaPointNavEnv.no_option_reason`) and those from which no route of
+    options reaches the goal (:func:`algos.value_iteration.uncovered_states`)."""
+    env, model = setup.env, setup.model
+    goal = model.state_names[model.goal]
+    return [
+        env.no_option_reason(s)
+        if s in model.stranded
+        else f"{env.gmap.where(f'via {model.state_names[s]}')}: no route of options from via "
+        f"point {model.state_names[s]!r} reaches the goal {goal!r}"
+        for s in uncovered_states(model, setup.optimal_q_task)
+    ]
+
+
+def refused_commands(log: CommandLog) -> list[dict[str, Any]]:
+    """The refused commands of a run, for its ``metrics.json``: when, where, what and why."""
+    return [
+        {
+            "episode": r.episode,
+            "step": r.step,
+            "state": r.state,
+            "command": command_to_dict(r.command),
+            "reason": r.reason,
+        }
+        for r in log.records
+        if not r.accepted
+    ]
+
+
+def premise_failed(refused: list[dict[str, Any]], claim: str) -> str | None:
+    """``metrics["premise_failed"]``: ``None`` when no command was refused, else how many were
+    (the first one's reason) and what the experiment cannot claim; ``ugrl reproduce`` exits 3."""
+    if not refused:
+        return None
+    first = refused[0]
+    return (
+        f"{len(refused)} command(s) refused (first: {first['command']['kind']} at "
+        f"{first['state']}, episode {first['episode']}: {first['reason']}): {claim}"
+    )
 
 
 def settles_after(flags: list[bool]) -> int | None:

@@ -5,6 +5,9 @@ episodes. While commanded, the robot follows the loop. Once the commands stop, t
 must return to a goal-reaching policy: the bounds keep any user reward from making a loop
 worthwhile. The same run with the clamp removed (the unbounded bias reward) shows the loop
 persisting after the commands stop.
+
+Refused loop commands are listed in the metrics with their reasons (``refused_commands``,
+``unbounded_refused_commands``); ``premise_failed`` then says the loop was not commanded.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from ugrl.experiments.common import (
     Setup,
     build_setup,
     plot_map,
+    premise_failed,
+    refused_commands,
     rollout_path,
     route_names,
     save_figure,
@@ -40,6 +45,8 @@ class LoopRun:
     """One variant (bounded or clamp removed) of the loop experiment."""
 
     setup: Setup
+    log: CommandLog
+    """The variant's commands, accepted and refused."""
     followed: bool
     """The robot followed the commanded loop in every commanded episode."""
     final: Rollout
@@ -66,7 +73,9 @@ def run_loop(config: RunConfig, out: Path) -> dict[str, Any]:
         raise ValueError("the config has no 'loop' section")
     spec: LoopExperiment = config.loop
     bounded = _run_variant(config, spec, bounded=True, log=CommandLog(out / "commands.jsonl"))
-    unbounded = _run_variant(config, spec, bounded=False, log=None)
+    unbounded = _run_variant(config, spec, bounded=False, log=CommandLog())
+    refused = refused_commands(bounded.log)
+    unbounded_refused = refused_commands(unbounded.log)
     metrics = {
         "loop": list(spec.loop),
         "followed_loop_while_commanded": bounded.followed,
@@ -83,6 +92,13 @@ def run_loop(config: RunConfig, out: Path) -> dict[str, Any]:
         "unbounded_goal_rate_after": float(np.mean(unbounded.greedy_reaches)),
         "episodes": bounded.episodes,
         "seed": config.seed,
+        "refused_commands": refused,
+        "unbounded_refused_commands": unbounded_refused,
+        "premise_failed": premise_failed(
+            refused + unbounded_refused,
+            "the loop was not commanded as configured: followed_loop_while_commanded and "
+            "unbounded_loop_persists say nothing of it",
+        ),
     }
     write_json(out / "metrics.json", metrics)
     _figure(bounded, unbounded, spec, out / "figure.png")
@@ -90,7 +106,7 @@ def run_loop(config: RunConfig, out: Path) -> dict[str, Any]:
 
 
 def _run_variant(
-    config: RunConfig, spec: LoopExperiment, bounded: bool, log: CommandLog | None
+    config: RunConfig, spec: LoopExperiment, bounded: bool, log: CommandLog
 ) -> LoopRun:
     setup = build_setup(config, bounded=bounded, beta=None if bounded else spec.unbounded_beta)
     for name in spec.loop:
@@ -111,6 +127,7 @@ def _run_variant(
     last = results[-1]
     return LoopRun(
         setup,
+        log,
         followed,
         setup.greedy(),
         greedy_reaches,

@@ -6,6 +6,9 @@ command enters the bias, and learning goes on autonomously. The composite-greedy
 changes to pass the subgoal when the detour is within what the bounds allow, and still
 reaches the goal. The figure shows both paths, and ``Q_C`` and ``r_U`` over time for the
 previously best and the new best option at the state where the paths part.
+
+A refused subgoal command is listed in the metrics (``refused_commands``) with its reason,
+and ``premise_failed`` says that ``path_changed`` then says nothing of a subgoal.
 """
 
 from __future__ import annotations
@@ -19,11 +22,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from envs.command_log import CommandLog
 from envs.users import PreferenceUser
 from ugrl.config import RunConfig, SubgoalExperiment
 from ugrl.experiments.common import (
     build_setup,
     plot_map,
+    premise_failed,
+    refused_commands,
     rollout_path,
     route_names,
     save_figure,
@@ -42,11 +48,12 @@ def run_subgoal(config: RunConfig, out: Path) -> dict[str, Any]:
     command_episode = setup.budget(spec.train_episodes)
     after_episodes = setup.budget(spec.after_episodes)
     user = PreferenceUser(spec.subgoal, episodes={command_episode})
+    log = CommandLog()
     q_history, r_history = [], []
     for episode in range(command_episode + 1 + after_episodes):
         if episode == command_episode:
             before = setup.greedy()
-        setup.train(user, range(episode, episode + 1), from_start=episode == command_episode)
+        setup.train(user, range(episode, episode + 1), log, from_start=episode == command_episode)
         tables = setup.learner.tables()
         q_history.append(tables.q_comp)
         r_history.append(tables.r_user)
@@ -56,6 +63,7 @@ def run_subgoal(config: RunConfig, out: Path) -> dict[str, Any]:
         before.states, before.actions, after.states, after.actions
     )
     optimal = setup.optimal_value()
+    refused = refused_commands(log)
     metrics = {
         "path_before": route_names(setup, before),
         "path_after": route_names(setup, after),
@@ -73,6 +81,10 @@ def run_subgoal(config: RunConfig, out: Path) -> dict[str, Any]:
         "clamp_rate": setup.learner.clamp_rate,
         "learner": setup.kind,
         "seed": config.seed,
+        "refused_commands": refused,
+        "premise_failed": premise_failed(
+            refused, f"the robot never went to {spec.subgoal!r}: path_changed says nothing of it"
+        ),
     }
     if branch is not None:
         metrics["parting_state"] = model.state_names[branch]
