@@ -209,8 +209,9 @@ def condition_rows(label: BasketLabel) -> list[str]:
 
     Pink shade from the basket's own colour (light: saturation < 0.5; deep: value < 0.85;
     else mid), light level from ``ambient + diffuse`` (dim < 0.6 <= normal < 1.1 <= bright),
-    occlusion from the visible share (none >= 0.95, partial >= 0.5, heavy) plus a row for
-    boxes cut by the border, size from the basket's width, and the frame size.
+    occlusion from the visible share (none >= 0.95, partial >= 0.5, heavy, and within heavy
+    the baskets under 0.2 visible) plus a row for boxes cut by the border, size from the
+    basket's width, and the frame size.
     """
     rows = [f"frame: {label.width}x{label.height}"]
     light = label.light.get("ambient", 0.6) + label.light.get("diffuse", 0.35)
@@ -222,6 +223,8 @@ def condition_rows(label: BasketLabel) -> list[str]:
         rows.append("pink: " + ("light" if sat < 0.5 else "deep" if val < 0.85 else "mid"))
     frac = label.visible_fraction
     rows.append("occlusion: " + ("none" if frac >= 0.95 else "partial" if frac >= 0.5 else "heavy"))
+    if frac < 0.2:  # the part of heavy where only a rim or a corner is left to see
+        rows.append("occlusion: heavy, under 20% visible")
     if label.bbox is not None:
         x, y, w, h = label.bbox
         if x <= 0 or y <= 0 or x + w >= label.width or y + h >= label.height:

@@ -169,6 +169,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--no-pitch", action="store_true", help="size distance without neck pitch")
     ap.add_argument("--clear-fraction", type=float, default=0.8, help="unoccluded share, errors")
     ap.add_argument("--fps-frames", type=int, default=1000, help="frames per speed measurement")
+    ap.add_argument("--fps-rounds", type=int, default=3, help="interleaved speed rounds, best kept")
+    ap.add_argument("--fps-only", action="store_true", help="measure frames/s only")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     ap.add_argument("--figure", type=Path, default=None, help="PNG of the worst misses")
     args = ap.parse_args(argv)
@@ -181,22 +183,29 @@ def main(argv: list[str] | None = None) -> None:
         base = DetectorConfig(fov_deg=labels[0].fov_deg)
         detector = BasketDetector(base)
         samples = list(load_samples(data_dir))
-        sized, calibration = calibrated_detectors(samples, base)
-        kw = {"use_pitch": not args.no_pitch, "clear_fraction": args.clear_fraction}
-        rep = evaluate(detector, samples, size_detectors=sized, **kw)
-        rows = evaluate_rows(detector, samples, **kw)
         w, h = labels[0].width, labels[0].height
         dets: dict[str, Any] = {
             rev: baseline_detector(module, rev, labels[0].fov_deg) for rev, module in olds.items()
         }
-        before = {rev: evaluate_rows(det, samples, **kw) for rev, det in dets.items()}
-        before_rows = before[args.baseline[0]] if args.baseline else None
         dets["after"] = detector
+        fps = best_fps(dets, [s.rgb for s in samples], args.fps_frames, args.fps_rounds)
+        fps_line = "frames/s on one core (thread CPU time; wall): " + ", ".join(
+            f"{k} {v['cpu']:,.0f}; {v['wall']:,.0f}" for k, v in fps.items()
+        )
         entry: dict[str, Any] = {"size": [w, h], "colour_model": detector.colour_model_name}
+        if args.fps_only:
+            print(f"== {data_dir} ({w}x{h}) {fps_line}")
+            results[str(data_dir)] = {**entry, "fps_detector": fps}
+            continue
+        sized, calibration = calibrated_detectors(samples, base)
+        kw = {"use_pitch": not args.no_pitch, "clear_fraction": args.clear_fraction}
+        rep = evaluate(detector, samples, size_detectors=sized, **kw)
+        rows = evaluate_rows(detector, samples, **kw)
+        before = {rev: evaluate_rows(dets[rev], samples, **kw) for rev in olds}
+        before_rows = before[args.baseline[0]] if args.baseline else None
         entry["before"] = {
             rev: {name: r.to_dict() for name, r in rows_.items()} for rev, rows_ in before.items()
         }
-        fps = best_fps(dets, [s.rgb for s in samples], args.fps_frames)
         print(format_report(rep, f"== {data_dir} ({w}x{h}), {detector.colour_model_name}"))
         print(
             f"box IoU: median {rep.iou.median:.3f}, mean {rep.iou.mean:.3f} (n={rep.iou.n}); "
@@ -205,10 +214,7 @@ def main(argv: list[str] | None = None) -> None:
         )
         print(f"calibrated sizes: {calibration}")
         print(row_table(rows, before_rows))
-        print(
-            "frames/s on one core (thread CPU time; wall): "
-            + ", ".join(f"{k} {v['cpu']:,.0f}; {v['wall']:,.0f}" for k, v in fps.items())
-        )
+        print(fps_line)
         entry.update(
             {
                 "report": rep.to_dict(),

@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -373,6 +374,10 @@ def test_condition_rows_and_iou() -> None:
     frames = list(labelled_frames(hard_config(30, 64, 64, seed=3, absent_prob=0.3)))
     rows = condition_rows(frames[0].label)
     assert rows[0] == "frame: 64x64" and rows[1].startswith("light: ")
+    seen = next(f.label for f in frames if f.label.visible)
+    rim = "occlusion: heavy, under 20% visible"
+    assert {"occlusion: heavy", rim} <= set(condition_rows(replace(seen, visible_fraction=0.1)))
+    assert rim not in condition_rows(replace(seen, visible_fraction=0.3))
     samples = [Sample(f.rgb, f.depth, f.label) for f in frames]
     reports = evaluate_rows(BasketDetector(), samples)
     assert reports["all"].n_frames == 30
