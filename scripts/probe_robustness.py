@@ -491,12 +491,14 @@ def refusals(p: Probe) -> None:
     del base["loop"]  # the subgoal section alone (the loop's via points are not on these maps)
     maps = {
         "closet": CLOSET + "\n",
+        "nook": CLOSET.replace("via: closet2 4 17\n", "") + "\n",
         "corridor": _corridor("via: start 4 3\nvia: near 4 45\nvia: goal 4 65\n") + "\n",
         "tight": _corridor("via: start 4 3\nvia: near 1 45\nvia: goal 4 65\n") + "\n",
     }
     cases = {
         "subgoal no route reaches (closet map)": ("closet", "closet"),
         "subgoal = the start (default map)": (None, "start"),
+        "a via point with no option, random starts (closet alone)": ("nook", "mid"),
         "start with no option within option_range (corridor map)": ("corridor", "near"),
         "via point within the clearance of a wall (tight map)": ("tight", "near"),
     }
@@ -513,7 +515,7 @@ def refusals(p: Probe) -> None:
         result = p.ugrl("reproduce", "subgoal", "--config", str(config), "--out", str(out))
         result["tail"] += "\n" + _metrics_refusals(out)
         p.record(bullet, f"reproduce subgoal: {case}", result)
-        if name in ("closet", "corridor"):
+        if name in ("closet", "nook", "corridor"):
             guarantee = p.ugrl("guarantee", str(config), lines=12)
             guarantee["tail"] = "\n".join(
                 line
