@@ -290,7 +290,7 @@ class SMDPQLearner(MaskedEpsilonGreedy):
         The user reward is clamped with the bounds from ``Q_T(s, a)`` just updated and
         ``V_T(s)``, both read as scalars: the bias row is kept derived by the bias table and
         the state values by :meth:`_revalue`, so nothing per state is recomputed here
-        (``docs/guidance.md``, throughput).
+        (``docs/planning.md``, hot paths).
         """
         s, a, nxt = t.state, t.action, t.next_state
         tables, alpha = self._tables, self.alpha
