@@ -117,10 +117,3 @@ def test_reproduce_with_the_deep_learner_records_it(tmp_path: Path) -> None:
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["learner"] == "deep" and metrics["episodes"] == 13
     assert (out / "figure.png").is_file()
-
-
-def test_retrieval_refuses_the_deep_learner_with_the_reason(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    assert main(["reproduce", "retrieval", "--learner", "deep", "--out", str(tmp_path)]) == 2
-    assert "tabular learner only" in capsys.readouterr().err

@@ -106,11 +106,17 @@ def test_a_failed_pickup_is_a_transition_the_deep_agent_stores() -> None:
     assert phase == 0.0  # back to seek
 
 
-def test_the_retrieval_agent_refuses_an_option_graph() -> None:
-    config = RunConfig.model_validate(
-        {"learner": {"kind": "deep", "deep": {"env": {"option_graph": True}}}}
+def test_the_retrieval_agent_plans_without_the_option_graph() -> None:
+    config = with_learner(RunConfig(retrieval=RetrievalExperiment()), "deep")
+    assert config.learner.deep.agent["value_iteration"]  # the guided runs' default
+    learner = task_learner(config, RetrievalEnv(physics=False))
+    assert isinstance(learner, DeepLearner) and learner.agent.q_net.prior is None
+    assert "graph" not in learner.observations[0]
+    with_checkpoint = config.learner.deep.model_copy(update={"checkpoint": Path("runs/x")})
+    config = config.model_copy(
+        update={"learner": config.learner.model_copy(update={"deep": with_checkpoint})}
     )
-    with pytest.raises(ConfigError, match="option_graph"):
+    with pytest.raises(ConfigError, match="2 primitives per slot"):
         task_learner(config, RetrievalEnv(physics=False))
 
 

@@ -80,14 +80,20 @@ class DeepLearnerConfig(Section):
             "buffer_size": 20_000,
             "learning_starts": 100,
             "batch_size": 32,
-            "train_freq": 2,
+            "train_freq": 1,
             "target_update_interval": 50,
             "features_dim": 32,
+            # the critics as the generalising agent's (docs/deep.md): Q = Q_prior * exp(head),
+            # Q_prior by value iteration over the observed option graph; a command's clamped
+            # reward moves Q_C by a few per cent of V, above the residual error of these critics
+            "value_iteration": True,
+            "graph_rounds": 0,
+            "grid_encoder": False,
         },
         description="SMDPDQN settings (gamma comes from learner.gamma)",
     )
     env: dict[str, Any] = Field(
-        default_factory=lambda: {"max_via": 12, "grid_size": 16, "option_graph": False},
+        default_factory=lambda: {"max_via": 12, "grid_size": 16, "option_graph": True},
         description="the deep observation: max_via, grid_size, option_graph",
     )
     epsilon: float = Field(0.3, ge=0, le=1, description="exploration while guided")

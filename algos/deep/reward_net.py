@@ -123,6 +123,21 @@ class CommandDataset:
         table.counts = self.counts.copy()
         return table.bias()
 
+    def targets_for(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        """The bias rows of a batch of observations (a replay sample): the commanded
+        observation's row where one matches, 0 elsewhere, as the tabular bias is 0 in every
+        state no command touched."""
+        keys = _keys(obs)
+        arrays = {k: np.ascontiguousarray(obs[k].cpu().numpy(), dtype=np.float32) for k in keys}
+        n = len(obs["action_mask"])
+        table = self.targets()
+        rows = np.zeros((n, int(obs["action_mask"].shape[-1])))
+        for i in range(n):
+            index = self._index.get(b"".join(arrays[k][i].tobytes() for k in keys))
+            if index is not None:
+                rows[i, : table.shape[1]] = table[index]
+        return th.as_tensor(rows, dtype=th.float32, device=obs["action_mask"].device)
+
     def batch(self, device: th.device | str = "cpu") -> dict[str, th.Tensor]:
         return {
             k: th.as_tensor(np.asarray(v), dtype=th.float32, device=device)
@@ -160,14 +175,23 @@ def fit_reward_net(
     steps: int,
     device: th.device | str = "cpu",
     batch_size: int | None = None,
+    visited: dict[str, th.Tensor] | None = None,
 ) -> float:
     """``steps`` steps of MSE to the bias targets on applicable options: full-batch, or on
     ``batch_size`` commanded observations drawn anew each step (``torch``'s generator) once
-    the dataset is larger, so a step's cost does not grow with the number of commands."""
+    the dataset is larger, so a step's cost does not grow with the number of commands.
+
+    ``visited`` (observations the agent met, e.g. a replay sample) join every step with their
+    own targets (:meth:`CommandDataset.targets_for`: 0 where no command was given), so the
+    network learns the bias of the whole state space, not only of the commanded states;
+    without them its output elsewhere is whatever the commanded states generalise to."""
     if len(data) == 0 or steps <= 0:
         return 0.0
     all_obs = data.batch(device)
     all_target = th.as_tensor(data.targets(), dtype=th.float32, device=device)
+    if visited is not None:
+        seen = {k: visited[k].to(device=device, dtype=th.float32) for k in all_obs}
+        seen_target = data.targets_for(visited)
     loss = th.zeros(())
     for _ in range(steps):
         if batch_size is not None and len(data) > batch_size:
@@ -176,6 +200,9 @@ def fit_reward_net(
             target = all_target[rows]
         else:
             obs, target = all_obs, all_target
+        if visited is not None:
+            obs = {k: th.cat([obs[k], seen[k]]) for k in obs}
+            target = th.cat([target, seen_target])
         allowed = obs["action_mask"]
         pred = net(obs)
         loss = (((pred - target) ** 2) * allowed).sum() / allowed.sum().clamp(min=1.0)

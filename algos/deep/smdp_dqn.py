@@ -184,8 +184,11 @@ class SMDPDQN(DQN):
             raise ValueError(f"unknown command kind {kind!r}; known: encourage, discourage")
         self.commands.add(observation, int(action), +1 if kind == "encourage" else -1)
 
-    def fit_user_reward(self, steps: int | None = None) -> float:
-        """Train ``r_U^psi`` on the logged commands; returns the last loss."""
+    def fit_user_reward(
+        self, steps: int | None = None, visited: dict[str, th.Tensor] | None = None
+    ) -> float:
+        """Train ``r_U^psi`` on the logged commands (and on ``visited`` observations, whose
+        targets are 0 where no command was given); returns the last loss."""
         self.reward_net.train()
         return fit_reward_net(
             self.reward_net,
@@ -194,6 +197,7 @@ class SMDPDQN(DQN):
             self.reward_gradient_steps if steps is None else steps,
             self.device,
             batch_size=self.batch_size,
+            visited=visited,
         )
 
     def user_reward(
@@ -254,10 +258,13 @@ class SMDPDQN(DQN):
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        reward_loss = self.fit_user_reward() if len(self.commands) else 0.0
+        reward_loss = 0.0
         losses_task, losses_comp, user, clamped = [], [], [], []
-        for _ in range(gradient_steps):
+        for step in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            if step == 0 and len(self.commands):
+                # the first batch's states teach the reward net where no command was given
+                reward_loss = self.fit_user_reward(visited=replay_data.observations)
             targets = self.compute_targets(replay_data)
             q_task, q_comp = self.q_net.q_values(replay_data.observations)
             actions = replay_data.actions.long()

@@ -23,6 +23,9 @@ from ugrl.config import ConfigError, RunConfig
 from ugrl.deep.build import horizon_of, make_agent, make_env, make_vec_env, set_torch_threads
 from ugrl.deep.config import AgentConfig, DeepEnvConfig, DeepMapsConfig, DeepRunConfig
 
+RETRIEVAL_AGENT: dict[str, bool] = {"value_iteration": False, "grid_encoder": True}
+"""``learner.deep.agent`` keys the retrieval agent overrides (no option graph to plan over)."""
+
 
 def deep_run_config(config: RunConfig, bounded: bool, beta: float) -> DeepRunConfig:
     """The deep-run config of a guided run on ``config``'s map (``bounded``/``beta``: the
@@ -75,23 +78,25 @@ def build_retrieval_learner(config: RunConfig, task: RetrievalEnv) -> DeepLearne
     """The deep learner of the retrieval task on ``task``'s map (the task model's or the
     physical env's: both have the same states and options).
 
-    Its observation is :class:`envs.deep_retrieval.DeepRetrievalEnv`'s: no option graph, so
-    neither ``learner.deep.env.option_graph`` nor ``learner.deep.agent.value_iteration`` (whose
-    prior plans over navigation options only) applies; either is a ``ConfigError``.
+    Its observation is :class:`envs.deep_retrieval.DeepRetrievalEnv`'s, which has no option
+    graph: the value-iteration prior plans over navigation options only, and search and
+    pickup are not edges of that graph. So the agent is ``learner.deep``'s with the prior
+    off and the map read by the grid encoder (``RETRIEVAL_AGENT``), and it cannot start from
+    a navigation checkpoint (2 primitives per slot, not 4).
     """
     deep = config.learner.deep
-    for section, key in (("env", "option_graph"), ("agent", "value_iteration")):
-        if getattr(deep, section).get(key):
-            raise ConfigError(
-                f"learner.deep.{section}.{key}: the retrieval task's deep observation has no "
-                "option graph (its search and pickup options are not navigation edges); "
-                "set it false"
-            )
     if deep.checkpoint is not None:
         raise ConfigError(
             "learner.deep.checkpoint: a navigation run's checkpoint has 2 primitives per slot, "
             "the retrieval agent 4 (search, pickup); train it on the task model instead"
         )
+    deep = deep.model_copy(
+        update={
+            "agent": {**deep.agent, **RETRIEVAL_AGENT},
+            "env": {**deep.env, "option_graph": False},
+        }
+    )
+    config = config.model_copy(update={"learner": config.learner.model_copy(update={"deep": deep})})
     deep_config = deep_run_config(config, config.user_reward.bounded, config.user_reward.beta)
     set_torch_threads(deep_config)
     observed = DeepRetrievalEnv(
