@@ -18,7 +18,9 @@ Why this form (measured, see ``envs/harmonic_bench.py``):
   step of forward and back substitution adds positive terms; carried as a mantissa and a
   power of two they give ``log u`` exactly (to rounding) even where ``u`` is 1e-1000 or
   smaller, at the cost of one more pass over the factors, with no re-solve and no new
-  factorisation.
+  factorisation. Once a map has needed it, its later targets are solved in log space
+  first, and the linear solve is skipped where ``u`` falls far below its range (the range
+  test would reject it anyway: the same answer whatever order targets come in).
 * One factorisation per map: with ``A`` the 5-point Dirichlet Laplacian over all free cells
   (walls grounded), ``x = A^{-1} e_t`` is harmonic at every free cell except ``t``, so
   ``u = x / x_t`` is exactly the harmonic function with ``u(t) = 1``. One ``splu`` of ``A``
@@ -56,6 +58,12 @@ MOVES: tuple[tuple[int, int], ...] = (
     (1, -1),
     (1, 1),
 )
+
+
+_LINEAR_SLACK = math.log(1e10)
+"""How far (in ``log u``) below ``rescale_below`` the log-space minimum must lie for the linear
+solve to be skipped: its relative error is far below 1e10 there, so ``u`` it would give is
+below ``rescale_below`` too and the range test would pick the log-space solve anyway."""
 
 
 def _as_cell(cell: Sequence[int] | np.ndarray) -> Cell:
@@ -250,24 +258,44 @@ class HarmonicPlanner:
         comp = self.labels == self.labels[t]
         e = np.zeros(self._lu.shape[0])
         e[self._index[t]] = 1.0
-        x = np.zeros(self.shape)
-        x[self.free] = self._lu.solve(e)
-        u = np.where(comp, x / x[t], 0.0)
+        in_log = None
+        if self._log_solver is not None:
+            # The map has needed log space: solve there first. Where u falls far below the
+            # linear range, the linear solve would fail the range test too: it is skipped
+            # (the same answer either way, without its cost).
+            in_log = self._log_space(e, comp, t)
+        if in_log is not None and in_log.min() < -self._log_scale - _LINEAR_SLACK:
+            values, logged = in_log, True
+        else:
+            u = self._linear(e, comp, t)
+            logged = not np.all(u >= self.rescale_below)
+            if logged:  # u falls below the linear solve's range: the same factors, in log space
+                values = self._log_space(e, comp, t) if in_log is None else in_log
+            else:
+                values = np.log(u)
+        level = max(1, math.ceil(-float(values.min()) / self._log_scale) - 1) if logged else 0
         log_u = np.full(self.shape, -np.inf)
-        level = 0
-        if np.all(u[comp] >= self.rescale_below):
-            log_u[comp] = np.log(u[comp])
-        else:  # u falls below the linear solve's range: the same factors, in log space
-            log_x = np.full(self.shape, -np.inf)
-            log_x[self.free] = self.prepare_log_space().solve(e)
-            log_u[comp] = log_x[comp] - log_x[t]
-            if not np.all(np.isfinite(log_u[comp])):
-                raise RuntimeError(f"harmonic log-space solve lost cells of target {t}")
-            level = max(1, math.ceil(-float(log_u[comp].min()) / self._log_scale) - 1)
+        log_u[comp] = values
         log_u.setflags(write=False)
         self.levels[t] = level
         self._log_cache[t] = log_u
         return log_u
+
+    def _linear(self, e: np.ndarray, comp: np.ndarray, t: Cell) -> np.ndarray:
+        """``u`` over ``t``'s component (``comp``) from the linear solve of ``A x = e``."""
+        assert self._lu is not None
+        x = np.zeros(self.shape)
+        x[self.free] = self._lu.solve(e)
+        return x[comp] / x[t]
+
+    def _log_space(self, e: np.ndarray, comp: np.ndarray, t: Cell) -> np.ndarray:
+        """``log u`` over ``t``'s component from the log-space solve of ``A x = e``."""
+        log_x = np.full(self.shape, -np.inf)
+        log_x[self.free] = self.prepare_log_space().solve(e)
+        values = log_x[comp] - log_x[t]
+        if not np.all(np.isfinite(values)):
+            raise RuntimeError(f"harmonic log-space solve lost cells of target {t}")
+        return values
 
     def successors(self, target: Sequence[int] | np.ndarray) -> np.ndarray:
         """Flat steepest-ascent successor of every cell for ``target`` (cached, read-only)."""

@@ -144,6 +144,33 @@ def test_one_splu_per_map_even_when_rescaling(
     assert calls == [int(maze.sum())]  # u below 1e-200: the same factors, in log space
 
 
+def test_the_answer_does_not_depend_on_which_targets_came_first(
+    maze: np.ndarray, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Once a map has needed log space its targets are solved there first (the linear solve
+    skipped where it would fail its range test): the same ``log u`` and levels as a fresh
+    planner's, for targets deep in the maze and for one in a small separate room."""
+    free = np.zeros((maze.shape[0], maze.shape[1] + 20), dtype=bool)
+    free[:, : maze.shape[1]] = maze
+    free[5:15, -15:-5] = True  # a room of its own: u never leaves the linear range there
+    targets = [(1, 1), (8, free.shape[1] - 10), *free_cells(maze, 2, seed=3)]
+    linear: list[HarmonicPlanner] = []
+    real = HarmonicPlanner._linear
+
+    def counting(self: HarmonicPlanner, *args: Any) -> np.ndarray:
+        linear.append(self)
+        return real(self, *args)
+
+    monkeypatch.setattr(HarmonicPlanner, "_linear", counting)
+    shared = HarmonicPlanner(free)
+    for target in targets:
+        alone = HarmonicPlanner(free)
+        np.testing.assert_array_equal(shared.log_potential(target), alone.log_potential(target))
+        assert shared.levels[target] == alone.levels[target]
+    assert shared.levels[targets[1]] == 0 and min(shared.levels[t] for t in targets[2:]) >= 1
+    assert linear.count(shared) == 2  # the first target and the room's; the maze's skip it
+
+
 def test_paths_are_valid_ascents(maze: np.ndarray, maze_planner: HarmonicPlanner) -> None:
     target = (195, 195)
     log_u = maze_planner.log_potential(target)
