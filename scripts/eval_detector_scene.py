@@ -17,9 +17,11 @@ slight blur, sensor noise of 4 grey levels, JPEG at quality 75), which the gener
 produces. Labels come from PyBullet's segmentation of the same view; the unoccluded share
 from a second render with the distractors moved away. Each case is reported on its own
 with its failures listed (frame, visible pixels and share, what the detector returned).
+``--baseline REV ...`` scores older detectors (as in ``scripts/eval_detector.py``) on the
+very same frames.
 
-Example (about a minute): ``python scripts/eval_detector_scene.py --seeds 20
---json results/det_scene.json``
+Example (about a minute): ``python scripts/eval_detector_scene.py --seeds 20 --baseline
+6d2bfd4 --json results/det_scene.json``
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from eval_detector import baseline_detector, baseline_module  # scripts/, beside this one
 
 from envs.retrieval import RetrievalEnv
 from envs.scene import p as pb
@@ -203,22 +206,33 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--config", default="configs/retrieval.yaml")
     ap.add_argument("--seeds", type=int, default=20, help="seeds 0.. (the task's basket poses)")
     ap.add_argument("--approaches", type=int, default=12, help="approach frames per seed")
+    ap.add_argument(
+        "--baseline", nargs="+", default=[], help="git revisions whose detectors to compare with"
+    )
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     cases = render_cases(args.config, list(range(args.seeds)), args.approaches)
     env_detector = make_env(load_config(args.config), physics=False).detector
+    fov = env_detector.config.fov_deg
+    detectors: dict[str, Any] = {
+        rev: baseline_detector(baseline_module(rev), rev, fov) for rev in args.baseline
+    }
+    detectors["after"] = env_detector
     results: dict[str, Any] = {}
     for kind, case in cases.items():
         for variant, samples in (("clean", case.clean), ("camera", case.camera)):
-            rep: DetectionReport = evaluate(env_detector, samples, clear_fraction=0.8)
-            fails = failures(env_detector, samples)
             name = f"{kind}/{variant}"
-            print(format_report(rep, f"== {name}"))
-            print(f"box IoU median {rep.iou.median:.3f}; bearing max {rep.bearing_deg.max:.2f} deg")
-            for f in fails:
-                print(f"  {f}")
-            results[name] = {"report": rep.to_dict(), "failures": fails}
+            results[name] = {}
+            for who, detector in detectors.items():
+                rep: DetectionReport = evaluate(detector, samples, clear_fraction=0.8)
+                fails = failures(detector, samples)
+                print(format_report(rep, f"== {name}, {who}"))
+                iou, bearing = rep.iou.median, rep.bearing_deg.max
+                print(f"box IoU median {iou:.3f}; bearing max {bearing:.2f} deg")
+                for f in fails:
+                    print(f"  {f}")
+                results[name][who] = {"report": rep.to_dict(), "failures": fails}
     if args.json is not None:
         write_json(args.json, results)
 

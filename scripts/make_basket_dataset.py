@@ -2,8 +2,9 @@
 
 Example: ``python scripts/make_basket_dataset.py results/basket128 --n 300 --size 128x128``;
 ``--hard`` draws the randomised set (other pinks, rooms, lights, occluders, sizes): the
-report's test set is ``--hard --seed 6000`` (128x128) and ``--hard --seed 6001`` (320x240),
-seeds that ``scripts/fit_basket_colour.py`` never uses (it fits on 1000-1502).
+report's test set is ``--hard --n 4000 --seed 7000`` (128x128) and ``--hard --n 1500 --seed
+7001`` (320x240), seeds that ``scripts/fit_basket_colour.py`` never uses (it fits on
+1000-1002 and validates on 1500-1501).
 """
 
 from __future__ import annotations
