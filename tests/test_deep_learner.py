@@ -10,10 +10,14 @@ from algos.learner import GuidedLearner
 from algos.tabular import Transition
 from envs.users import NoUser
 from ugrl.cli import main
-from ugrl.config import ConfigError, RunConfig, load_config, with_learner
+from ugrl.config import ConfigError, DeepLearnerConfig, RunConfig, load_config, with_learner
 from ugrl.experiments.common import build_setup
 
 SMALL_AGENT = {"learning_starts": 16, "batch_size": 16, "train_freq": 4, "features_dim": 16}
+
+
+def with_deep(config: RunConfig, deep: DeepLearnerConfig) -> RunConfig:
+    return config.model_copy(update={"learner": config.learner.model_copy(update={"deep": deep})})
 
 
 def deep_config(config: RunConfig, **agent: object) -> RunConfig:
@@ -21,7 +25,7 @@ def deep_config(config: RunConfig, **agent: object) -> RunConfig:
     deep = config.learner.deep.model_copy(
         update={"agent": {**config.learner.deep.agent, **SMALL_AGENT, **agent}}
     )
-    return config.model_copy(update={"learner": config.learner.model_copy(update={"deep": deep})})
+    return with_deep(config, deep)
 
 
 @pytest.fixture(scope="module")
@@ -117,3 +121,35 @@ def test_reproduce_with_the_deep_learner_records_it(tmp_path: Path) -> None:
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["learner"] == "deep" and metrics["episodes"] == 13
     assert (out / "figure.png").is_file()
+
+
+def test_a_guided_run_starts_from_a_trained_checkpoint(paper: RunConfig, tmp_path: Path) -> None:
+    from ugrl.deep import DeepRunConfig, run_dir, train
+    from ugrl.deep.learner import deep_run_config
+
+    guided = deep_config(paper)
+    trained = deep_run_config(guided, bounded=True, beta=1.0).model_dump()
+    trained["train"] = {
+        **trained["train"],
+        "total_timesteps": 60,
+        "checkpoint_every": 60,
+        "out": str(tmp_path / "runs"),
+        "run_name": "guided",
+    }
+    trained["evaluate"] = {**trained["evaluate"], "eval_every": 1000}
+    run = DeepRunConfig.model_validate(trained)
+    agent = train(run)
+    folder = run_dir(run)
+    deep = guided.learner.deep.model_copy(update={"checkpoint": folder})
+    learner = build_setup(with_deep(guided, deep)).learner
+    assert isinstance(learner, DeepLearner)
+    for mine, theirs in zip(
+        learner.agent.q_net.parameters(), agent.q_net.parameters(), strict=True
+    ):
+        assert np.array_equal(mine.detach().numpy(), theirs.detach().numpy())
+    other = deep.model_copy(update={"env": {**deep.env, "max_via": 14}})
+    config = guided.model_copy(
+        update={"learner": guided.learner.model_copy(update={"deep": other})}
+    )
+    with pytest.raises(ConfigError, match=r"learner\.deep\.checkpoint"):
+        build_setup(with_deep(guided, other))
