@@ -148,8 +148,5 @@ def test_a_guided_run_starts_from_a_trained_checkpoint(paper: RunConfig, tmp_pat
     ):
         assert np.array_equal(mine.detach().numpy(), theirs.detach().numpy())
     other = deep.model_copy(update={"env": {**deep.env, "max_via": 14}})
-    config = guided.model_copy(
-        update={"learner": guided.learner.model_copy(update={"deep": other})}
-    )
     with pytest.raises(ConfigError, match=r"learner\.deep\.checkpoint"):
         build_setup(with_deep(guided, other))
