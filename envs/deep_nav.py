@@ -223,7 +223,8 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
     Goal-only: ``goal_reward`` when an option ends at the goal, 0 otherwise.
 
     ## Starting State
-    The drawn map's start, or a uniformly random non-goal via point with ``random_start``.
+    The drawn map's start, or with ``random_start`` a uniformly random non-goal via point
+    where some option applies.
     ``options={"map": i}`` picks map ``i``; ``options={"start": name}`` a start via point.
 
     ## Episode End
@@ -395,7 +396,8 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         if "start" in options:
             self.state = model.state_index(options["start"])
         elif self.random_start:
-            starts = [s for s in range(model.n_states) if s != model.goal]
+            excluded = {*model.stranded, model.goal}  # as ViaPointNavEnv: an option must apply
+            starts = [s for s in range(model.n_states) if s not in excluded]
             self.state = int(self.np_random.choice(starts))
         else:
             self.state = model.start
