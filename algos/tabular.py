@@ -140,6 +140,8 @@ class MaskedEpsilonGreedy:
 
 
 def _read_only(table: np.ndarray) -> np.ndarray:
+    """A read-only view, made at each access (a copied or unpickled learner's views are of its
+    own tables)."""
     view = table.view()
     view.setflags(write=False)
     return view
@@ -181,7 +183,6 @@ class SMDPQLearner(MaskedEpsilonGreedy):
         # Q_T and Q_C side by side; outside this class they are read-only views, so the
         # state values cached below change only with them (in update and the setters).
         self._tables = np.zeros((2, *self.mask.shape))
-        self._views = tuple(_read_only(table) for table in self._tables)
         self._bias = BiasTable(self.mask) if user_reward is None else user_reward.bias
         self._reward_options = [np.flatnonzero(row) for row in self._bias.mask]
         self._reward_over_mask = bool(np.array_equal(self._bias.mask, self.mask))
@@ -214,7 +215,7 @@ class SMDPQLearner(MaskedEpsilonGreedy):
     def q_task(self) -> np.ndarray:
         """``Q_T``, ``(n_states, n_actions)``: learned on the task reward alone (a read-only
         view; assign a whole table to change it)."""
-        return self._views[0]
+        return _read_only(self._tables[0])
 
     @q_task.setter
     def q_task(self, values: ArrayLike) -> None:
@@ -225,7 +226,7 @@ class SMDPQLearner(MaskedEpsilonGreedy):
     def q_comp(self) -> np.ndarray:
         """``Q_C``, ``(n_states, n_actions)``: learned on ``r_T + r_U``; drives behaviour (a
         read-only view; assign a whole table to change it)."""
-        return self._views[1]
+        return _read_only(self._tables[1])
 
     @q_comp.setter
     def q_comp(self, values: ArrayLike) -> None:
@@ -237,7 +238,7 @@ class SMDPQLearner(MaskedEpsilonGreedy):
         return self.user_reward is not None and self.user_reward.bounds is not None
 
     def planned_tables(self) -> tuple[np.ndarray, ...]:
-        return self._views
+        return (self.q_task, self.q_comp)
 
     def state_values(self, state: int) -> tuple[float, ...]:
         """The cached ``(V_T(state), V_C(state))``, no row read."""

@@ -1,3 +1,5 @@
+import copy
+
 import numpy as np
 import pytest
 
@@ -50,6 +52,9 @@ def test_the_cached_state_values_are_the_masked_maxima() -> None:
         learner.q_task[0, 0] = 1.0  # the tables change only through update and the setters
     learner.q_comp = np.full(mask.shape, -1.0)
     np.testing.assert_array_equal(learner._values[1], masked_max(learner.q_comp, mask))
+    twin = copy.deepcopy(learner)
+    twin.update(Transition(0, int(np.flatnonzero(mask[0])[0]), 5.0, 1.0, 5, mask[5], True))
+    assert twin.q_comp.max() > learner.q_comp.max()  # the copy's views show its own tables
 
 
 def test_masked_options_are_never_chosen() -> None:
