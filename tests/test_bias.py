@@ -61,6 +61,7 @@ def test_a_single_applicable_option_has_bias_zero() -> None:
     assert table.value(0, 1) == 0.0 and table.value(1, 1) == 0.5
     restored = BiasTable.from_state_dict(table.state_dict())
     np.testing.assert_array_equal(restored.bias(), table.bias())
+    assert restored.value(1, 1) == 0.5  # the rows the learners read follow the counts too
 
 
 def test_counts_of_the_wrong_shape_are_refused() -> None:
