@@ -12,8 +12,14 @@ from algos.deep.peers import DeepAdviseLearner, DeepTamerLearner
 from algos.peers.tamer import credit_weights
 from algos.tabular import Transition
 from envs.deep_nav import EncodedModel
-from ugrl.config import load_config, with_learner
-from ugrl.evaluation import EvalConfig, run_evaluation
+from ugrl.config import ConfigError, load_config, with_learner
+from ugrl.evaluation import (
+    EvalConfig,
+    PeerParams,
+    make_deep_learner,
+    pretrained_agent,
+    run_evaluation,
+)
 from ugrl.experiments.common import Setup, build_setup
 
 SMALL_AGENT = {"learning_starts": 16, "batch_size": 16, "train_freq": 4, "features_dim": 16}
@@ -156,3 +162,18 @@ def test_h_starts_from_its_seed_not_the_global_generator(setup: Setup) -> None:
     second = DeepTamerLearner(base.agent, encoded(base), seed=3)
     for a, b in zip(first.h_net.parameters(), second.h_net.parameters(), strict=True):
         assert th.equal(a, b)
+
+
+def test_pretrained_weights_that_do_not_fit_are_named(setup: Setup, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"deep_pretrained .*cannot load it"):
+        pretrained_agent(tmp_path / "no_run")
+    config = setup.config
+    deep = config.learner.deep.model_copy(
+        update={"agent": {**config.learner.deep.agent, "features_dim": 8}}
+    )
+    other = build_setup(
+        config.model_copy(update={"learner": config.learner.model_copy(update={"deep": deep})})
+    ).learner
+    assert isinstance(other, DeepLearner)
+    with pytest.raises(ConfigError, match="do not fit this run's"):
+        make_deep_learner("deep_ours", setup, PeerParams(), 0, pretrained=other.agent)
