@@ -200,6 +200,35 @@ def jitter_rgb(rng: np.random.Generator, rgb: RGB) -> RGB:
     return hsv_to_rgb(hue, s2, float(np.clip(v * rng.uniform(0.75, 1.0), 0.0, 1.0)))
 
 
+def camera_model(
+    rgb: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    white_balance: float = 0.15,
+    gamma: tuple[float, float] = (0.8, 1.25),
+    blur_sigma: float = 0.6,
+    noise: float = 4.0,
+    jpeg_quality: int = 75,
+) -> np.ndarray:
+    """``rgb`` as a cheap real camera might give it, which the renderer never does: each
+    channel's gain off by up to ``white_balance``, a gamma drawn in ``gamma``, a 3x3 blur
+    of ``blur_sigma`` pixels (0: none), Gaussian noise of ``noise`` grey levels, JPEG."""
+    img = rgb.astype(np.float32) / 255.0
+    img *= rng.uniform(1.0 - white_balance, 1.0 + white_balance, size=3).astype(np.float32)
+    img = np.clip(img, 0.0, 1.0) ** float(rng.uniform(*gamma))
+    if blur_sigma > 0.0:
+        img = cv2.GaussianBlur(img, (3, 3), blur_sigma)
+    img = img * 255.0 + rng.normal(0.0, noise, size=img.shape).astype(np.float32)
+    out = np.clip(img, 0, 255).astype(np.uint8)
+    ok, buf = cv2.imencode(
+        ".jpg", cv2.cvtColor(out, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]
+    )
+    decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
+    if decoded is None:
+        raise OSError("JPEG round trip of a camera frame failed")
+    return cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)
+
+
 @dataclass
 class BasketLabel:
     """Ground truth of one frame (for evaluation only; the detector never sees it).

@@ -40,7 +40,7 @@ from envs.retrieval import RetrievalEnv
 from envs.scene import p as pb
 from envs.scene import render_frame, to_camera_frame, world_to_cell
 from perception.basket import BasketDetector
-from perception.dataset import PARK, BasketLabel, Sample
+from perception.dataset import PARK, BasketLabel, Sample, camera_model
 from perception.metrics import DetectionReport, evaluate, format_report, matches
 from ugrl.config import load_config
 from ugrl.experiments.common import write_json
@@ -57,23 +57,6 @@ class Case:
 
     clean: list[Sample]
     camera: list[Sample]
-
-
-def camera_model(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """``rgb`` as a cheap real camera might give it: white balance, gamma, blur, noise, JPEG."""
-    img = rgb.astype(np.float32) / 255.0
-    img *= rng.uniform(0.85, 1.15, size=3).astype(np.float32)
-    img = np.clip(img, 0.0, 1.0) ** float(rng.uniform(0.8, 1.25))
-    img = cv2.GaussianBlur(img, (3, 3), 0.6)
-    img = img * 255.0 + rng.normal(0.0, 4.0, size=img.shape).astype(np.float32)
-    out = np.clip(img, 0, 255).astype(np.uint8)
-    ok, buf = cv2.imencode(
-        ".jpg", cv2.cvtColor(out, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 75]
-    )
-    decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
-    if decoded is None:
-        raise OSError("JPEG round trip of a camera frame failed")
-    return cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)
 
 
 def _label(env: RetrievalEnv, index: int) -> tuple[np.ndarray, np.ndarray, BasketLabel]:

@@ -4,7 +4,9 @@ The frames come from the randomised generator (``perception.dataset.hard_config`
 project's original set, with seeds (1000-1002 fitting, 1500-1501 validation) disjoint from
 the report's test sets (seeds 6000-6001 and 7000-7001, ``scripts/make_basket_dataset.py
 --hard``). A small grid of settings is scored on the validation frames by the frame-level
-errors (false positives plus misses), then pixel F1; the best is saved.
+errors (false positives plus misses), then pixel F1; the best is saved. ``--camera-share``
+puts that share of the fitting and validation frames through a cheap-camera model
+(``perception.dataset.camera_model``) first.
 
 Example (about five minutes on one core):
 ``python scripts/fit_basket_colour.py --version 2 --out perception/models/basket_colour_v2.npz``
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import time
+from collections.abc import Iterable, Iterator
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -22,7 +25,14 @@ import numpy as np
 
 from perception.basket import BasketDetector, DetectorConfig
 from perception.colour_model import ColourModel, count_colours, fit_table
-from perception.dataset import DatasetConfig, Sample, hard_config, labelled_frames
+from perception.dataset import (
+    DatasetConfig,
+    LabelledFrame,
+    Sample,
+    camera_model,
+    hard_config,
+    labelled_frames,
+)
 from perception.metrics import evaluate
 
 FIT_SEED = 1000
@@ -38,6 +48,28 @@ def fitting_sets(n: int, seed: int) -> list[DatasetConfig]:
     ]
 
 
+def camera_frames(
+    frames: Iterable[LabelledFrame], share: float, seed: int
+) -> Iterator[LabelledFrame]:
+    """The frames, a ``share`` of them through :func:`perception.dataset.camera_model` with
+    its strength drawn per frame (white balance up to 15 %, blur up to 0.8 px, noise up to
+    6 grey levels, JPEG quality 60-95), so that the table learns what a cheap camera does to
+    colours: edges bleeding into each other, a tinted room. The mask stays the render's."""
+    rng = np.random.default_rng(seed)
+    for f in frames:
+        if rng.random() < share:
+            rgb = camera_model(
+                f.rgb,
+                rng,
+                white_balance=float(rng.uniform(0.0, 0.15)),
+                blur_sigma=float(rng.uniform(0.0, 0.8)),
+                noise=float(rng.uniform(0.0, 6.0)),
+                jpeg_quality=int(rng.integers(60, 96)),
+            )
+            f = f._replace(rgb=rgb)
+        yield f
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("perception/models/basket_colour_v2.npz"))
@@ -48,12 +80,18 @@ def main(argv: list[str] | None = None) -> None:
         "--bins", type=int, nargs=3, default=(90, 32, 32), help="hue, saturation, value cells"
     )
     ap.add_argument("--version", type=int, default=2)
+    ap.add_argument(
+        "--camera-share",
+        type=float,
+        default=0.0,
+        help="share of frames through a camera model (0.5 was tried: see docs/perception.md)",
+    )
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     pairs = [
         (f.rgb, f.mask)
-        for cfg in fitting_sets(args.frames, args.seed)
-        for f in labelled_frames(cfg)
+        for i, cfg in enumerate(fitting_sets(args.frames, args.seed))
+        for f in camera_frames(labelled_frames(cfg), args.camera_share, args.seed + 9000 + i)
     ]
     n_fit = len(pairs)
     bins = (int(args.bins[0]), int(args.bins[1]), int(args.bins[2]))
@@ -63,7 +101,11 @@ def main(argv: list[str] | None = None) -> None:
         hard_config(args.val_frames, 128, 128, seed=args.seed + 500),
         hard_config(max(1, args.val_frames // 4), 320, 240, seed=args.seed + 501),
     ]
-    val_frames = [f for c in val_cfgs for f in labelled_frames(c)]
+    val_frames = [
+        f
+        for i, c in enumerate(val_cfgs)
+        for f in camera_frames(labelled_frames(c), args.camera_share, args.seed + 9500 + i)
+    ]
     val = [Sample(f.rgb, f.depth, f.label) for f in val_frames]
     print(
         f"{n_fit} fitting frames ({int(pos.sum())} basket pixels), {len(val)} validation "
@@ -100,8 +142,9 @@ def main(argv: list[str] | None = None) -> None:
         "script": "scripts/fit_basket_colour.py",
         "command": f"python scripts/fit_basket_colour.py --frames {args.frames} "
         f"--val-frames {args.val_frames} --seed {args.seed} --bins {' '.join(map(str, bins))} "
-        f"--version {args.version} --out {args.out}",
+        f"--version {args.version} --camera-share {args.camera_share} --out {args.out}",
         "seed": args.seed,
+        "camera_share": args.camera_share,
         "fitting_frames": n_fit,
         "validation_frames": len(val),
         "basket_pixels": int(pos.sum()),

@@ -28,6 +28,7 @@ from perception.dataset import (
     HARD_NEGATIVES,
     DatasetConfig,
     Sample,
+    camera_model,
     generate_dataset,
     generate_frames,
     hard_config,
@@ -368,6 +369,26 @@ def test_non_pink_colours_stay_out_of_the_pink_band() -> None:
     for name in HARD_NEGATIVES:
         h, _, _ = colorsys.rgb_to_hsv(*jitter_rgb(rng, DISTRACTOR_COLORS[name]))
         assert not 300 / 360 <= h < 355 / 360, name
+
+
+def test_camera_model_is_seeded_and_neutral_when_off() -> None:
+    img = canvas()
+    cv2.rectangle(img, (30, 50), (49, 63), PINK, -1)
+    a = camera_model(img, np.random.default_rng(5))
+    b = camera_model(img, np.random.default_rng(5))
+    assert a.shape == img.shape and a.dtype == np.uint8 and np.array_equal(a, b)
+    assert np.abs(a.astype(int) - img).mean() > 1.0
+    off = camera_model(
+        img,
+        np.random.default_rng(5),
+        white_balance=0.0,
+        gamma=(1.0, 1.0),
+        blur_sigma=0.0,
+        noise=0.0,
+        jpeg_quality=100,
+    )
+    # JPEG alone, at its best quality: only the pink box's edges move (chroma subsampling)
+    assert np.abs(off.astype(int) - img).mean() < 0.5 * np.abs(a.astype(int) - img).mean()
 
 
 def test_condition_rows_and_iou() -> None:
