@@ -86,6 +86,8 @@ def test_both_learner_kinds_solve_the_task_model(kind: str) -> None:
     names = [model.action_name(a) for a in route.actions]
     assert names.count("search") == 1 and names.count("pickup") == 1
     assert names.index("search") < names.index("pickup")
+    # after a failed pickup (back to seek at the basket's via point) it searches again
+    assert learner.greedy(model.state(model.object_via, SEEK)) == model.search
 
 
 def test_a_failed_pickup_is_a_transition_the_deep_agent_stores() -> None:
