@@ -2,11 +2,12 @@
 # methods x users x maps x seeds on two hand-made maps that the deep agent never trained on.
 # Every deep method starts from the weights of a `ugrl train configs/deep_generalise.yaml` run
 # (36 generated maps of 12 styles; envs/maps/handmade was never among them) and then learns on
-# the map with the user, as the tabular methods do from scratch. docs/evaluation.md, "Deep methods".
+# the map with the user, as the tabular methods do from scratch. docs/evaluation.md, "Deep methods"
+# (this grid: 384 runs, 28.5 min with 2 workers on 2 shared cores).
 seeds: 3
 seed_offset: 0
-episodes: 150           # per run; the first command_episodes start at the map's start, user active
-command_episodes: 50    # deep runs: these, then learner.deep.episode_scale of the other 100
+episodes: 100           # per run; the first command_episodes start at the map's start, user active
+command_episodes: 20    # deep runs: these, then learner.deep.episode_scale of the other 80
 workers: 2              # processes; results do not depend on it
 backend: local
 methods: [ours, unbounded, advise, tamer, deep_ours, deep_unbounded, deep_tamer, deep_advise]
