@@ -16,6 +16,7 @@ from ugrl.config import ConfigError, load_config, with_learner
 from ugrl.evaluation import (
     EvalConfig,
     PeerParams,
+    load_eval_config,
     make_deep_learner,
     pretrained_agent,
     run_evaluation,
@@ -177,3 +178,9 @@ def test_pretrained_weights_that_do_not_fit_are_named(setup: Setup, tmp_path: Pa
     assert isinstance(other, DeepLearner)
     with pytest.raises(ConfigError, match="do not fit this run's"):
         make_deep_learner("deep_ours", setup, PeerParams(), 0, pretrained=other.agent)
+
+
+def test_the_bundled_deep_grid_validates() -> None:
+    config = load_eval_config(Path(__file__).parent.parent / "configs" / "eval_deep_peers.yaml")
+    assert {"deep_ours", "deep_unbounded", "deep_tamer", "deep_advise"} <= set(config.methods)
+    assert config.deep_pretrained == Path("runs/deep_generalise/seed0")
