@@ -532,6 +532,14 @@ def run_one(
     config: EvalConfig, map_index: int, method: str, user_name: str, seed: int
 ) -> dict[str, Any]:
     """One (map, method, user, seed) run: its metrics and per-episode curves."""
+    return run_traced(config, map_index, method, user_name, seed)[0]
+
+
+def run_traced(
+    config: EvalConfig, map_index: int, method: str, user_name: str, seed: int
+) -> tuple[dict[str, Any], Learner, Setup]:
+    """:func:`run_one`'s record with the learner it trained and its setup (to diagnose a
+    run: ``scripts/diagnose_eval_run.py``)."""
     spec = config.maps[map_index]
     base, planned = split_method(method)
     family = method_family(method)
@@ -606,7 +614,7 @@ def run_one(
     final = greedy_rollout(model, table, model.start, gamma)
     hit = [e for e in range(n_episodes) if all(criterion[e:])]
     after = slice(config.command_episodes, None)
-    return {
+    record = {
         "map": spec.label,
         "method": method,
         "user": user_name,
@@ -633,6 +641,7 @@ def run_one(
         "curve_value": value,
         "curve_criterion": [float(c) for c in criterion],
     }
+    return record, learner, setup
 
 
 Job = tuple[EvalConfig, int, str, str, int]
