@@ -20,6 +20,7 @@ from ugrl.evaluation import (
     make_deep_learner,
     pretrained_agent,
     run_evaluation,
+    run_grid,
 )
 from ugrl.experiments.common import Setup, build_setup
 
@@ -184,3 +185,20 @@ def test_the_bundled_deep_grid_validates() -> None:
     config = load_eval_config(Path(__file__).parent.parent / "configs" / "eval_deep_peers.yaml")
     assert {"deep_ours", "deep_unbounded", "deep_tamer", "deep_advise"} <= set(config.methods)
     assert config.deep_pretrained == Path("runs/deep_generalise/seed0")
+
+
+@pytest.mark.slow
+def test_deep_results_do_not_depend_on_the_number_of_workers() -> None:
+    config = EvalConfig.model_validate(
+        {
+            "seeds": 2,
+            "episodes": 6,
+            "command_episodes": 2,
+            "methods": ["deep_ours", "deep_tamer", "deep_advise"],
+            "users": ["helpful", "random"],
+            "learner": {"deep": {"agent": SMALL_AGENT, "episode_scale": 0.5}},
+        }
+    )
+    serial = run_grid(config, workers=1)
+    parallel = run_grid(config, workers=2)
+    assert json.dumps(serial, sort_keys=True) == json.dumps(parallel, sort_keys=True)
