@@ -135,6 +135,7 @@ def test_a_guided_run_starts_from_a_trained_checkpoint(paper: RunConfig, tmp_pat
         "checkpoint_every": 60,
         "out": str(tmp_path / "runs"),
         "run_name": "guided",
+        "n_envs": 2,  # its replay buffer has 2 envs, a guided run's 1: only weights carry over
     }
     trained["evaluate"] = {**trained["evaluate"], "eval_every": 1000}
     run = DeepRunConfig.model_validate(trained)
@@ -147,6 +148,6 @@ def test_a_guided_run_starts_from_a_trained_checkpoint(paper: RunConfig, tmp_pat
         learner.agent.q_net.parameters(), agent.q_net.parameters(), strict=True
     ):
         assert np.array_equal(mine.detach().numpy(), theirs.detach().numpy())
-    other = deep.model_copy(update={"env": {**deep.env, "max_via": 14}})
-    with pytest.raises(ConfigError, match=r"learner\.deep\.checkpoint"):
+    other = deep.model_copy(update={"agent": {**deep.agent, "features_dim": 8}})
+    with pytest.raises(ConfigError, match=r"learner\.deep\.checkpoint .*do not fit"):
         build_setup(with_deep(guided, other))

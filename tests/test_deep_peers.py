@@ -13,12 +13,12 @@ from algos.peers.tamer import credit_weights
 from algos.tabular import Transition
 from envs.deep_nav import EncodedModel
 from ugrl.config import ConfigError, load_config, with_learner
+from ugrl.deep.learner import trained_agent
 from ugrl.evaluation import (
     EvalConfig,
     PeerParams,
     load_eval_config,
     make_deep_learner,
-    pretrained_agent,
     run_evaluation,
     run_grid,
 )
@@ -167,8 +167,8 @@ def test_h_starts_from_its_seed_not_the_global_generator(setup: Setup) -> None:
 
 
 def test_pretrained_weights_that_do_not_fit_are_named(setup: Setup, tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match=r"deep_pretrained .*cannot load it"):
-        pretrained_agent(tmp_path / "no_run")
+    with pytest.raises(ConfigError, match=r"no_run: cannot load a trained run"):
+        trained_agent(tmp_path / "no_run")
     config = setup.config
     deep = config.learner.deep.model_copy(
         update={"agent": {**config.learner.deep.agent, "features_dim": 8}}
@@ -177,7 +177,7 @@ def test_pretrained_weights_that_do_not_fit_are_named(setup: Setup, tmp_path: Pa
         config.model_copy(update={"learner": config.learner.model_copy(update={"deep": deep})})
     ).learner
     assert isinstance(other, DeepLearner)
-    with pytest.raises(ConfigError, match="do not fit this run's"):
+    with pytest.raises(ConfigError, match="deep_pretrained: its networks do not fit this run's"):
         make_deep_learner("deep_ours", setup, PeerParams(), 0, pretrained=other.agent)
 
 

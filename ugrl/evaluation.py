@@ -45,7 +45,6 @@ import sys
 import time
 from collections.abc import Callable, Container, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, TypeVar, get_args
 
@@ -415,17 +414,6 @@ def _make_one_step(method: str, setup: Setup, peers: PeerParams, seed: int) -> L
     raise ValueError(f"unknown method {method!r}; known: {', '.join(METHOD_TITLES)}")
 
 
-@lru_cache(maxsize=2)
-def pretrained_agent(run: Path) -> SMDPDQN:
-    """The trained agent of a run folder (``ugrl train``), loaded once per process."""
-    from ugrl.deep.checkpoint import CheckpointError, load_checkpoint
-
-    try:
-        return load_checkpoint(run)
-    except (CheckpointError, OSError) as err:
-        raise ConfigError(f"deep_pretrained {run}: cannot load it ({err})") from None
-
-
 def make_deep_learner(
     method: str, setup: Setup, peers: PeerParams, seed: int, pretrained: SMDPDQN | None = None
 ) -> DeepLearner:
@@ -441,15 +429,9 @@ def make_deep_learner(
         raise ValueError(f"{method} needs a deep setup (learner.kind: deep), got {setup.kind}")
     agent = built.agent
     if pretrained is not None:
-        try:
-            agent.policy.load_state_dict(pretrained.policy.state_dict())
-            agent.reward_net.load_state_dict(pretrained.reward_net.state_dict())
-        except RuntimeError as err:
-            raise ConfigError(
-                f"deep_pretrained: its networks do not fit this run's "
-                f"({str(err).splitlines()[0]}); learner.deep.agent and learner.deep.env must "
-                "give the trained run's architecture and observation"
-            ) from None
+        from ugrl.deep.learner import start_from
+
+        start_from(agent, pretrained, "deep_pretrained")
     encoded = EncodedModel(
         observations=built.observations, slot_actions=built.slots, mask=built.mask
     )
@@ -550,8 +532,10 @@ def run_traced(
             update={"bounded": False, "beta": config.peers.unbounded_beta}
         )
     # loaded before the run's agent is built (and seeds the global generators)
+    from ugrl.deep.learner import trained_agent
+
     pretrained = (
-        pretrained_agent(config.deep_pretrained)
+        trained_agent(config.deep_pretrained)
         if family == "deep" and config.deep_pretrained is not None
         else None
     )

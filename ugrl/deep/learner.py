@@ -11,16 +11,20 @@ trained run's checkpoint (``learner.deep.checkpoint``), and wrapped in
 
 from __future__ import annotations
 
+from functools import lru_cache
+from pathlib import Path
+
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from algos.deep.learner import DeepLearner
+from algos.deep.smdp_dqn import SMDPDQN
 from envs.deep_retrieval import DeepRetrievalEnv
 from envs.maps import GridMap
 from envs.retrieval import RetrievalEnv
 from envs.smdp import OptionModel
 from ugrl.config import ConfigError, RunConfig
-from ugrl.deep.build import horizon_of, make_agent, make_env, make_vec_env, set_torch_threads
+from ugrl.deep.build import make_agent, make_env, make_vec_env, set_torch_threads
 from ugrl.deep.config import AgentConfig, DeepEnvConfig, DeepMapsConfig, DeepRunConfig
 
 RETRIEVAL_AGENT: dict[str, bool] = {"value_iteration": False, "grid_encoder": True}
@@ -40,10 +44,40 @@ def deep_run_config(config: RunConfig, bounded: bool, beta: float) -> DeepRunCon
     )
 
 
+@lru_cache(maxsize=2)
+def trained_agent(run: Path) -> SMDPDQN:
+    """The trained agent of a run folder or one of its checkpoints (``ugrl train``), loaded
+    once per process (every guided run or evaluation cell that starts from it reads it)."""
+    from ugrl.deep.checkpoint import CheckpointError, load_checkpoint
+
+    try:
+        return load_checkpoint(run)
+    except (CheckpointError, OSError, ValueError) as err:
+        raise ConfigError(f"{run}: cannot load a trained run from it ({err})") from None
+
+
+def start_from(agent: SMDPDQN, trained: SMDPDQN, source: str) -> None:
+    """Set ``agent``'s critics (with their targets) and reward network to ``trained``'s
+    weights. Its replay buffer, commands and optimiser state stay fresh: a guided run starts
+    from what the trained run learned, not from its data (which may come from several envs
+    and from another run's user). ``source`` names the config key in errors."""
+    try:
+        agent.policy.load_state_dict(trained.policy.state_dict())
+        agent.reward_net.load_state_dict(trained.reward_net.state_dict())
+    except RuntimeError as err:
+        raise ConfigError(
+            f"{source}: its networks do not fit this run's ({str(err).splitlines()[0]}); "
+            "learner.deep.agent and learner.deep.env must give the trained run's "
+            "architecture and observation"
+        ) from None
+
+
 def build_deep_learner(
     config: RunConfig, gmap: GridMap, model: OptionModel, bounded: bool, beta: float
 ) -> DeepLearner:
-    """The deep learner of a guided run on ``gmap``, whose guided env has option ``model``."""
+    """The deep learner of a guided run on ``gmap``, whose guided env has option ``model``;
+    with ``learner.deep.checkpoint``, its networks start from that trained run's
+    (:func:`start_from`)."""
     deep_config = deep_run_config(config, bounded, beta)
     set_torch_threads(deep_config)
     encoder = make_env(deep_config, [gmap], random_start=False)
@@ -51,24 +85,13 @@ def build_deep_learner(
         encoder.model.mask, model.mask
     ):
         raise ValueError(f"map {gmap.name!r}: the deep env's option model differs from the run's")
-    env = make_vec_env(deep_config, [gmap])
     checkpoint = config.learner.deep.checkpoint
-    if checkpoint is None:
-        agent = make_agent(deep_config, env)
-    else:
-        from ugrl.deep.checkpoint import load_checkpoint
-
-        try:
-            agent = load_checkpoint(checkpoint, env)
-        except ValueError as err:
-            raise ConfigError(
-                f"learner.deep.checkpoint {checkpoint}: cannot start from it ({err}); its "
-                "observation (learner.deep.env) must match this run's"
-            ) from None
-        agent.bounds = (
-            deep_config.user_reward.bounds(horizon_of(deep_config, encoder)) if bounded else None
-        )
-        agent.beta = beta
+    # loaded before this run's agent is built, which seeds the global generators: a load
+    # (the first of a process seeds them too) must not shift this run's random stream
+    trained = None if checkpoint is None else trained_agent(checkpoint)
+    agent = make_agent(deep_config, make_vec_env(deep_config, [gmap]))
+    if trained is not None:
+        start_from(agent, trained, f"learner.deep.checkpoint {checkpoint}")
     return DeepLearner(
         agent, encoder.encoded_model(), config.learner.deep.epsilon, seed=config.seed
     )
