@@ -18,8 +18,9 @@ learner:
     epsilon: 0.3        # exploration while guided
     episode_scale: 0.3  # it runs 0.3 of each experiment's autonomous episodes (each update trains nets)
     agent: {learning_rate: 0.002, buffer_size: 20000, learning_starts: 100, batch_size: 32,
-            train_freq: 2, target_update_interval: 50, features_dim: 32}
-    env: {max_via: 12, grid_size: 16, option_graph: false}
+            train_freq: 1, target_update_interval: 50, features_dim: 32,
+            value_iteration: true, graph_rounds: 0, grid_encoder: false}  # docs/learners.md
+    env: {max_via: 12, grid_size: 16, option_graph: true}
 user_reward:
   beta: 1.0
   lam: 0.5
