@@ -277,15 +277,20 @@ def detection_point(
     height: int,
     fov_deg: float,
 ) -> np.ndarray:
-    """World ``(x, y, z)`` of a detection: the ray through its centroid, scaled by its range.
+    """World ``(x, y, z)`` of a detection: its centre from depth when it has one, else the
+    ray through its centroid, scaled by its range (the visible part's centroid is not the
+    centre's direction in a close, steep view: depth knows better).
 
     Only the detection and the camera's own pose (the robot's proprioception) are used.
     """
     assert det.centroid is not None and det.distance is not None
+    forward, right, up = camera_axes(yaw, pitch)
+    if det.position is not None:
+        x, y, z = det.position
+        return np.asarray(eye) + x * right - y * up + z * forward
     f = (height / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
     du = (det.centroid[0] - width / 2.0) / f
     dv = (det.centroid[1] - height / 2.0) / f
-    forward, right, up = camera_axes(yaw, pitch)
     ray = forward + du * right - dv * up
     return np.asarray(eye) + det.distance * ray / np.linalg.norm(ray)
 

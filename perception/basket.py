@@ -20,7 +20,9 @@ with depth, something nearer borders it) the detection says so (``touches_border
 ``occluded``) and its confidence drops, because the centroid and the apparent size are
 then the visible part's, not the basket's. Without depth, the distance comes from the
 apparent size and the basket's real size (``basket_width_m``, ``basket_height_m``),
-which ``ugrl calibrate-basket`` measures from one photograph at a known distance.
+which ``ugrl calibrate-basket`` measures from one photograph at a known distance; with
+depth, the centre's position (``position``) and range come from the blob's 3-D points and
+that size.
 """
 
 from __future__ import annotations
@@ -37,8 +39,12 @@ from perception.colour_model import DEFAULT_MODEL, ColourModel, load_colour_mode
 
 #: Image area at which ``min_area_px`` applies as given (the head camera's 128x128).
 REFERENCE_AREA_PX = 128 * 128
-#: The basket ``depth_offset_m`` was measured on (the scene's default, 0.12 m wide).
-NOMINAL_WIDTH_M = 0.12
+#: Share of the blob's depth points ignored at each end of an extent (mask-edge pixels
+#: that see the floor or the wall behind the basket).
+DEPTH_TRIM_PERCENT = 2.0
+#: A forward extent of the depth points under this share of the basket's width means the
+#: far rim is out of sight (a shallow view): the lateral extent gives the footprint.
+FAR_RIM_SHARE = 0.9
 
 
 class DetectorConfig(BaseModel):
@@ -113,12 +119,6 @@ class DetectorConfig(BaseModel):
         le=90.0,
         description="default neck pitch (negative = down) for sizes",
     )
-    depth_offset_m: float = Field(
-        default=0.04,
-        description="added to the median range of the visible surfaces (mostly the near "
-        "side and the inner far wall) to reach the basket's centre; measured on renders of "
-        "the 0.12 m basket and scaled with basket_width_m",
-    )
 
     @model_validator(mode="after")
     def _check_ranges(self) -> DetectorConfig:
@@ -142,8 +142,8 @@ class Detection:
     :param bearing: horizontal angle from the optical axis to the centroid, radians,
         **positive when the basket is to the left** (counter-clockwise, the sense of yaw),
         so turning the neck by ``+bearing`` centres it. 0 when not found.
-    :param distance: range from the camera to the basket's centre, metres (median depth in
-        the mask when depth is given, else from the apparent height); ``None`` if not found.
+    :param distance: range from the camera to the basket's centre, metres (``|position|``
+        when depth is given, else from the apparent size); ``None`` if not found.
     :param confidence: 0 when not found; grows with size and compactness, lower when the
         image border cuts the blob or something seems to hide part of it.
     :param touches_border: the blob reaches the image border (the basket may be cut).
@@ -161,6 +161,9 @@ class Detection:
     occluded: bool = False
     area: int = 0
     """Pixels of the blob (all its parts)."""
+    position: tuple[float, float, float] | None = None
+    """With depth: the basket's centre in the camera frame, metres (x right, y down, z along
+    the optical axis); ``None`` without depth."""
 
 
 NOT_FOUND = Detection(found=False)
@@ -300,18 +303,22 @@ class BasketDetector:
         bearing = math.atan2(-du, 1.0)
         ray = math.sqrt(1.0 + du * du + dv * dv)
 
+        pitch = math.radians(c.camera_pitch_deg) if camera_pitch is None else camera_pitch
         distance: float | None = None
+        position: tuple[float, float, float] | None = None
         if depth is not None:
             zwin = depth[y0:y1, x0:x1]
-            zs = zwin[window]
-            zs = zs[np.isfinite(zs) & (zs > 0)]
-            if zs.size:
-                z_blob = float(np.median(zs))
-                offset = c.depth_offset_m * c.basket_width_m / NOMINAL_WIDTH_M
-                distance = z_blob * ray + offset
-                occluded = occluded or self._nearer_beside(zwin, window, z_blob)
+            rows, cols = np.nonzero(window)
+            zs = zwin[rows, cols]
+            ok = np.isfinite(zs) & (zs > 0)
+            if ok.any():
+                zs = zs[ok]
+                xs = (cols[ok] + x0 + 0.5 - w_img / 2.0) / f * zs
+                ys = (rows[ok] + y0 + 0.5 - h_img / 2.0) / f * zs
+                position = self._depth_centre(xs, ys, zs, pitch)
+                distance = math.sqrt(sum(q * q for q in position))
+                occluded = occluded or self._nearer_beside(zwin, window, float(np.median(zs)))
         if distance is None:
-            pitch = math.radians(c.camera_pitch_deg) if camera_pitch is None else camera_pitch
             distance = self._size_distance(w, area, dv, pitch, f) * ray
 
         size_score = min(1.0, area / (c.full_confidence_px * self._scale(h_img, w_img)))
@@ -332,6 +339,7 @@ class BasketDetector:
             touches_border=border,
             occluded=occluded,
             area=area,
+            position=position,
         )
 
     def _parts(self, stats: np.ndarray, k: int, side: int) -> np.ndarray:
@@ -359,6 +367,36 @@ class BasketDetector:
         # the hull of pixel centres misses half a pixel all round: add half its perimeter
         hull_area = cv2.contourArea(hull) + 0.5 * cv2.arcLength(hull, True)
         return min(1.0, float(window.sum()) / max(1.0, hull_area + 1.0))
+
+    def _depth_centre(
+        self, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray, pitch: float
+    ) -> tuple[float, float, float]:
+        """The basket's centre (camera frame) from its visible points (camera frame).
+
+        The visible surfaces (near sides, rim, inner walls and floor) are not the centre,
+        and which of them the camera sees changes with range and pitch, so no fixed offset
+        to their median range fits every view (it put the centre up to 5 cm too far in a
+        close, steep view). In the level frame (forward, right, up) the box's footprint is
+        a square whose extent along both horizontal axes is ``D (|cos a| + |sin a|)`` for
+        its yaw ``a``: the centre lies half that beyond the nearest point (the lateral
+        extent stands in when the far rim is hidden, at most ``D sqrt 2`` counts) and
+        mid-way across; its height is half the basket's height below the rim.
+        """
+        c = self.config
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        fwd = zs * cp + ys * sp
+        up = zs * sp - ys * cp
+        trim = (DEPTH_TRIM_PERCENT, 100.0 - DEPTH_TRIM_PERCENT)
+        f_lo, f_hi = np.percentile(fwd, trim)
+        r_lo, r_hi = np.percentile(xs, trim)
+        top = float(np.percentile(up, trim[1]))
+        extent = f_hi - f_lo
+        if extent < FAR_RIM_SHARE * c.basket_width_m:  # far rim out of sight
+            extent = max(extent, r_hi - r_lo)
+        extent = min(extent, math.sqrt(2.0) * c.basket_width_m)
+        f_c = float(f_lo) + 0.5 * extent
+        u_c = top - 0.5 * c.basket_height_m
+        return 0.5 * float(r_lo + r_hi), f_c * sp - u_c * cp, f_c * cp + u_c * sp
 
     def _nearer_beside(self, zwin: np.ndarray, window: np.ndarray, z_blob: float) -> bool:
         """Whether a surface nearer than the blob borders it (an occluder in front)."""

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from envs.retrieval import detection_point
 from envs.scene import DISTRACTOR_COLORS
 from perception.basket import BasketDetector, DetectorConfig, draw_detection
 from perception.calibrate import calibrate_size
@@ -129,11 +130,17 @@ def test_synthetic_bearing_and_size_distance() -> None:
     assert det.bearing < 0  # right of centre is negative
     ray = math.hypot(1.0, (u - w / 2) / f)
     assert det.distance == pytest.approx(z * ray, rel=0.06)
-    # with depth: the median depth in the mask, along the ray, plus the centre offset
+    # with depth, a flat face (the far rim hidden): the centre lies half the face's width
+    # behind it, mid-way across, and the range is the centre's
     depth = np.full((h, w), 5.0, dtype=np.float32)
     depth[y0 : y0 + hp, x0 : x0 + wp] = 1.2
     det_d = BasketDetector(cfg).detect(img, depth)
-    assert det_d.distance == pytest.approx(1.2 * ray + cfg.depth_offset_m, rel=0.01)
+    assert det_d.position is not None
+    x, y, zc = det_d.position
+    face = wp * 1.2 / f
+    assert zc == pytest.approx(1.2 + face / 2, abs=0.005)
+    assert x == pytest.approx((u - w / 2) / f * 1.2, abs=0.005)
+    assert det_d.distance == pytest.approx(math.hypot(x, y, zc))
 
 
 def test_synthetic_rejects_speck_and_thin_line() -> None:
@@ -433,6 +440,24 @@ def test_calibrated_size_gives_the_distance(size: tuple[float, float, float]) ->
         far_rgb, camera_pitch=math.radians(-28.0)
     )
     assert det.distance == pytest.approx(far, rel=0.05)
+
+
+@pytest.mark.parametrize(("distance", "pitch_deg"), [(0.25, -55.0), (0.5, -30.0), (1.5, -8.0)])
+def test_depth_finds_the_centre_close_and_far(distance: float, pitch_deg: float) -> None:
+    """The centre from depth holds from a close, steep view (the pickup's last frames, where
+    a fixed offset to the median range put it 4 cm too far) to a far, shallow one."""
+    size = (0.2, 0.2, 0.1)
+    rgb, depth, rng = render_calibration_frame(size, distance, pitch_deg, 128, 128)
+    cfg = DetectorConfig(basket_width_m=size[0], basket_height_m=size[2])
+    det = BasketDetector(cfg).detect(rgb, depth, camera_pitch=math.radians(pitch_deg))
+    assert det.position is not None and det.distance is not None
+    # the centre is on the optical axis at the range
+    assert np.allclose(det.position, (0.0, 0.0, rng), atol=0.008)
+    assert det.distance == pytest.approx(rng, abs=0.005)
+    # ... and that is where the retrieval task puts it in the world
+    point = detection_point(det, np.zeros(3), 0.0, math.radians(pitch_deg), 128, 128, 60.0)
+    pitch = math.radians(pitch_deg)
+    assert np.allclose(point, rng * np.array([math.cos(pitch), 0.0, math.sin(pitch)]), atol=0.008)
 
 
 def test_calibration_refuses_what_it_cannot_measure() -> None:
