@@ -14,7 +14,9 @@ comparison). Then a 3x3 closing, the largest connected component together with t
 of the basket an occluder has cut off it (components within a few pixels), and a shape
 check (area scaled to the image, fill ratio, aspect) that rejects specks and odd shapes.
 
-Geometry: the bearing is that of the visible part's centroid; when the blob touches the
+Geometry: the bearing is that of the blob's centre seen from above (each pixel weighted
+by the floor area it covers, which undoes the perspective that makes the near part look
+bigger), or of the visible part's centroid when the blob touches the
 image border or looks occluded (it came in several parts, its outline is notched, or,
 with depth, something nearer borders it) the detection says so (``touches_border``,
 ``occluded``) and its confidence drops, because the centroid and the apparent size are
@@ -139,7 +141,8 @@ class Detection:
     :param found: a basket-like pink component passed every check.
     :param bbox: ``(x, y, w, h)`` in pixels (x = column of the left edge, y = top row).
     :param centroid: ``(x, y)`` of the component's centroid in continuous pixel coordinates.
-    :param bearing: horizontal angle from the optical axis to the centroid, radians,
+    :param bearing: horizontal angle from the optical axis to the basket's centre, radians
+        (the plan centre of a whole blob, else the visible part's centroid),
         **positive when the basket is to the left** (counter-clockwise, the sense of yaw),
         so turning the neck by ``+bearing`` centres it. 0 when not found.
     :param distance: range from the camera to the basket's centre, metres (``|position|``
@@ -300,10 +303,9 @@ class BasketDetector:
         f = (h_img / 2.0) / math.tan(math.radians(c.fov_deg) / 2.0)
         u, v = float(cx) + 0.5, float(cy) + 0.5
         du, dv = (u - w_img / 2.0) / f, (v - h_img / 2.0) / f
-        bearing = math.atan2(-du, 1.0)
+        pitch = math.radians(c.camera_pitch_deg) if camera_pitch is None else camera_pitch
         ray = math.sqrt(1.0 + du * du + dv * dv)
 
-        pitch = math.radians(c.camera_pitch_deg) if camera_pitch is None else camera_pitch
         distance: float | None = None
         position: tuple[float, float, float] | None = None
         if depth is not None:
@@ -320,6 +322,11 @@ class BasketDetector:
                 occluded = occluded or self._nearer_beside(zwin, window, float(np.median(zs)))
         if distance is None:
             distance = self._size_distance(w, area, dv, pitch, f) * ray
+        # the whole basket in view: its centre seen from above, else the visible part's
+        du_centre = (
+            None if border or occluded else _plan_centre_du(window, x0, y0, f, pitch, w_img, h_img)
+        )
+        bearing = math.atan2(-(du if du_centre is None else du_centre), 1.0)
 
         size_score = min(1.0, area / (c.full_confidence_px * self._scale(h_img, w_img)))
         fill_score = min(1.0, max(0.0, (fill - c.min_fill) / 0.4))
@@ -413,6 +420,37 @@ class BasketDetector:
         c = self.config
         e = elevation(pitch, dv)
         return f * size_depth(w_px, area_px, e, c.basket_width_m, c.basket_height_m)
+
+
+#: A plan-view centre needs every blob pixel at least this far below the horizon (in the
+#: normalised image coordinate); nearer the horizon the floor-plane weights blow up.
+MIN_BELOW_HORIZON = 0.02
+
+
+def _plan_centre_du(
+    window: np.ndarray, x0: int, y0: int, f: float, pitch: float, width: int, height: int
+) -> float | None:
+    """The image column (normalised, ``du``) of the blob's centre seen from above.
+
+    Perspective makes the near part of a box look bigger, so the silhouette's centroid
+    leans towards it (up to 2.6 deg for a large basket close by). Each pixel is mapped to
+    a horizontal plane below the camera and weighted by the plane area it covers
+    (``t^3``, with ``t`` the ray's length to the plane per unit of height), which is exact
+    for the top face and the floor inside; the area-weighted centre is projected back.
+    ``None`` when a pixel is too near the horizon for the plane to be meaningful.
+    """
+    rows, cols = np.nonzero(window)
+    du = (cols + (x0 + 0.5 - width / 2.0)) / f
+    dv = (rows + (y0 + 0.5 - height / 2.0)) / f
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    below = dv * cp - sp  # minus the ray's vertical component, per unit forward
+    if below.size == 0 or float(below.min()) < MIN_BELOW_HORIZON:
+        return None
+    t = 1.0 / below
+    w = t**3
+    fwd = float(w @ (t * (cp + dv * sp)))
+    right = float(w @ (t * du))
+    return right / (fwd * cp - sp * float(w.sum()))
 
 
 def elevation(pitch: float, dv: float) -> float:

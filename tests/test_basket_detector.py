@@ -15,7 +15,7 @@ import pytest
 from pydantic import ValidationError
 
 from envs.retrieval import detection_point
-from envs.scene import DISTRACTOR_COLORS
+from envs.scene import DISTRACTOR_COLORS, Scene, SceneConfig, render_frame
 from perception.basket import BasketDetector, DetectorConfig, draw_detection
 from perception.calibrate import calibrate_size
 from perception.colour_model import (
@@ -39,6 +39,7 @@ from perception.dataset import (
     load_samples,
     non_pink_rgb,
     render_calibration_frame,
+    room_map,
 )
 from perception.metrics import (
     ErrorStats,
@@ -458,6 +459,26 @@ def test_depth_finds_the_centre_close_and_far(distance: float, pitch_deg: float)
     point = detection_point(det, np.zeros(3), 0.0, math.radians(pitch_deg), 128, 128, 60.0)
     pitch = math.radians(pitch_deg)
     assert np.allclose(point, rng * np.array([math.cos(pitch), 0.0, math.sin(pitch)]), atol=0.008)
+
+
+@pytest.mark.parametrize("basket_yaw", [0.3, 0.6])
+def test_bearing_of_a_large_yawed_basket_close_by(basket_yaw: float) -> None:
+    """Perspective makes the near side look bigger, so the silhouette's centroid is off the
+    centre; the plan centre (pixels weighted by the floor area they cover) is nearer."""
+    size = (0.18, 0.18, 0.11)
+    pitch = math.radians(-35.0)
+    with Scene(room_map(), SceneConfig(basket_size=size)) as scene:
+        centre = np.array([2.0, -3.0, size[2] / 2])
+        scene.add_basket(centre[:2], basket_yaw)
+        eye = centre + 0.45 * np.array([-math.cos(pitch), 0.0, -math.sin(pitch)])
+        frame = render_frame(scene.client, eye, 0.0, pitch, 128, 128, 60.0)
+    cfg = DetectorConfig(basket_width_m=size[0], basket_height_m=size[2])
+    det = BasketDetector(cfg).detect(frame.rgb, camera_pitch=pitch)
+    assert det.found and det.centroid is not None and not (det.occluded or det.touches_border)
+    f = 64 / math.tan(math.radians(30.0))
+    of_centroid = math.atan2(-(det.centroid[0] - 64) / f, 1.0)  # the truth is 0
+    assert abs(det.bearing) < 0.7 * abs(of_centroid)
+    assert abs(math.degrees(det.bearing)) < 1.0
 
 
 def test_calibration_refuses_what_it_cannot_measure() -> None:
