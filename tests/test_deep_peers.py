@@ -110,9 +110,9 @@ def test_advise_multiplies_the_task_softmax_by_the_feedback_policy(setup: Setup)
     state = setup.model.start
     allowed = setup.model.mask[state]
     options = np.flatnonzero(allowed)
-    q_task = advise._q_values()[0][state][options]
+    q_task = advise._q_values()[0][state][options].astype(np.float64)  # the critic's float32
     p_q = np.exp(q_task / 0.5) / np.exp(q_task / 0.5).sum()
-    np.testing.assert_allclose(advise.policy(state)[options], p_q)  # no feedback: P_F uniform
+    np.testing.assert_allclose(advise.policy(state)[options], p_q, rtol=1e-6)  # P_F uniform
     advise.encourage(state, int(options[0]))
     advise.encourage(state, int(options[0]))
     advise.discourage(state, int(options[1]))
