@@ -285,8 +285,8 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
             model = build_option_model(gmap, clearance, option_range, speed, goal_reward)
             if model.n_states > max_via:
                 raise ValueError(
-                    f"map {gmap.name!r} has {model.n_states} via points, more than "
-                    f"max_via={max_via}; raise max_via"
+                    f"{gmap.where()}: map {gmap.name!r} has {model.n_states} via points, more "
+                    f"than max_via={max_via}; raise max_via"
                 )
             self.maps.append(
                 MapEncoding(gmap, model, grid_size, option_range / speed, gamma, max_via)

@@ -79,8 +79,8 @@ class DeepRetrievalEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         model = task.model
         if model.n_via > max_via:
             raise ValueError(
-                f"map {task.gmap.name!r} has {model.n_via} via points, more than "
-                f"max_via={max_via}; raise max_via"
+                f"{task.gmap.where()}: map {task.gmap.name!r} has {model.n_via} via points, more "
+                f"than max_via={max_via}; raise max_via"
             )
         self.task = task
         self.max_via = max_via
