@@ -49,6 +49,8 @@ report: demo
 	$(BIN)/python scripts/bench_harmonic.py --sizes 50 200 1000 --out results/bench/harmonic.json
 	$(BIN)/ugrl evaluate configs/eval_peers.yaml --out results/eval --force
 	$(BIN)/python scripts/retrieval_success.py --seeds 20 --out results/retrieval_success.json
+	$(BIN)/python scripts/retrieval_success.py --seeds 20 --learner deep --out results/retrieval_success_deep.json
+	$(BIN)/python scripts/compare_learners.py --experiments subgoal loop astro --learners tabular deep --seeds 0 1 2 3 4 5 6 7 8 9 --out results/learners
 	$(BIN)/python scripts/make_basket_dataset.py results/basket128 --n 300 --size 128x128 --seed 0
 	$(BIN)/python scripts/make_basket_dataset.py results/basket320 --n 200 --size 320x240 --seed 1
 	$(BIN)/python scripts/eval_detector.py results/basket128 results/basket320 --json results/detector.json
@@ -56,6 +58,7 @@ report: demo
 	$(BIN)/ugrl evaluate-deep configs/deep_generalise.yaml --out results/deep_generalise --force
 	$(BIN)/python scripts/deep_ablation.py configs/deep_generalise.yaml --held-out-per-style 5 --out results/deep_ablation
 	$(BIN)/ugrl train configs/deep_generalise.yaml --resume
+	$(BIN)/ugrl evaluate configs/eval_deep_peers.yaml --out results/eval_deep_peers --force
 	$(BIN)/ugrl evaluate-deep --checkpoint runs/deep_generalise/seed0 --maps envs/maps/handmade/*.txt --out results/deep_checkpoint --force
 	$(BIN)/python scripts/bench_deep.py configs/deep_generalise.yaml --out results/bench/deep.json
 	$(BIN)/ugrl benchmark --out results/bench --force
