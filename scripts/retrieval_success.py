@@ -28,8 +28,9 @@ def main(argv: list[str] | None = None) -> None:
     result = success_rate(config, list(range(args.first_seed, args.first_seed + n)))
     write_json(args.out, result)
     print(
-        f"{result['learner']}: success {result['success_rate']:.2f} over {n} seeds; mean duration (successes) "
-        f"{result['mean_duration_success']}; {result['sim_steps_per_s']:.0f} sim steps/s"
+        f"{result['learner']}: success {result['success_rate']:.2f} over {n} seeds; "
+        f"mean duration (successes) {result['mean_duration_success']}; "
+        f"{result['sim_steps_per_s']:.0f} sim steps/s"
     )
 
 
