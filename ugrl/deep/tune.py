@@ -147,7 +147,13 @@ def _worker(
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     config = load_deep_config(config_path)
     study = load_study(storage, name, seed)
-    states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    # running trials count too: a worker that stops only on finished ones starts one more
+    # while the others' last trials run (workers x 1 trials too many)
+    states = (
+        optuna.trial.TrialState.COMPLETE,
+        optuna.trial.TrialState.PRUNED,
+        optuna.trial.TrialState.RUNNING,
+    )
     study.optimize(
         lambda trial: objective(config, timesteps, trial),
         n_trials=trials,
