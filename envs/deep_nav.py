@@ -74,6 +74,29 @@ def downsample_walls(walls: np.ndarray, size: int) -> np.ndarray:
     return out
 
 
+def observation_space(
+    max_via: int,
+    grid_size: int,
+    n_actions: int,
+    grid_dtype: str = "uint8",
+    option_graph: bool = False,
+) -> spaces.Dict:
+    """The ``Dict`` space of :meth:`MapEncoding.observe`'s observations over ``n_actions``
+    padded actions (every env that observes via-point states through it)."""
+    shape = (len(GRID_CHANNELS), grid_size, grid_size)
+    graph = (max_via, max_via * len(GRAPH_FEATURES))
+    return spaces.Dict(
+        {
+            "grid": spaces.Box(0, GRID_SCALE, shape, np.uint8)
+            if grid_dtype == "uint8"
+            else spaces.Box(0.0, 1.0, shape, np.float32),
+            "slots": spaces.Box(-1.0, 1.0, (max_via, len(SLOT_FEATURES)), np.float32),
+            "action_mask": spaces.MultiBinary(n_actions),
+            **({"graph": spaces.Box(0, GRID_SCALE, graph, np.uint8)} if option_graph else {}),
+        }
+    )
+
+
 class MapEncoding:
     """What the encoding needs of one map, computed once: the map tensor, via-point cells and
     the option graph of ``model`` (a navigation option model over the map's via points).
@@ -291,25 +314,8 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
             self.maps.append(
                 MapEncoding(gmap, model, grid_size, option_range / speed, gamma, max_via)
             )
-        self.observation_space = spaces.Dict(  # type: ignore[assignment]
-            {
-                "grid": spaces.Box(
-                    0, GRID_SCALE, (len(GRID_CHANNELS), grid_size, grid_size), np.uint8
-                )
-                if grid_dtype == "uint8"
-                else spaces.Box(0.0, 1.0, (len(GRID_CHANNELS), grid_size, grid_size), np.float32),
-                "slots": spaces.Box(-1.0, 1.0, (max_via, len(SLOT_FEATURES)), np.float32),
-                "action_mask": spaces.MultiBinary(2 * max_via),
-                **(
-                    {
-                        "graph": spaces.Box(
-                            0, GRID_SCALE, (max_via, max_via * len(GRAPH_FEATURES)), np.uint8
-                        )
-                    }
-                    if option_graph
-                    else {}
-                ),
-            }
+        self.observation_space = observation_space(  # type: ignore[assignment]
+            max_via, grid_size, 2 * max_via, grid_dtype, option_graph
         )
         self.action_space = spaces.Discrete(2 * max_via)
         self.map_index = 0

@@ -25,13 +25,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.deep_nav import (
-    GRID_CHANNELS,
-    GRID_SCALE,
-    SLOT_FEATURES,
-    EncodedModel,
-    MapEncoding,
-)
+from envs.deep_nav import EncodedModel, MapEncoding, observation_space
 from envs.retrieval import CARRY, PHASES, SEEK, RetrievalEnv
 from envs.smdp import PRIMITIVES, OptionModel
 
@@ -98,16 +92,8 @@ class DeepRetrievalEnv(gym.Env[dict[str, np.ndarray], np.int64]):
             task.gmap, navigation, grid_size, task.option_range / task.model_speed, gamma, max_via
         )
         self.n_actions = n_actions = len(RETRIEVAL_PRIMITIVES) * max_via
-        self.observation_space = spaces.Dict(  # type: ignore[assignment]
-            {
-                "grid": spaces.Box(
-                    0, GRID_SCALE, (len(GRID_CHANNELS), grid_size, grid_size), np.uint8
-                )
-                if grid_dtype == "uint8"
-                else spaces.Box(0.0, 1.0, (len(GRID_CHANNELS), grid_size, grid_size), np.float32),
-                "slots": spaces.Box(-1.0, 1.0, (max_via, len(SLOT_FEATURES)), np.float32),
-                "action_mask": spaces.MultiBinary(n_actions),
-            }
+        self.observation_space = observation_space(  # type: ignore[assignment]
+            max_via, grid_size, n_actions, grid_dtype
         )
         self.action_space = spaces.Discrete(n_actions)
         self.slot_actions = self._slot_actions()
