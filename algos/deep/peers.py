@@ -53,7 +53,7 @@ from algos.deep.policies import slots_to_actions
 from algos.deep.reward_net import UserRewardNet
 from algos.deep.smdp_dqn import SMDPDQN
 from algos.peers.advise import log_feedback_policy
-from algos.peers.tamer import credit_weights
+from algos.peers.tamer import TrainingSession, credit_weights
 from algos.tabular import Transition, best_option
 from envs.deep_nav import EncodedModel
 
@@ -154,7 +154,7 @@ class DeepAdviseLearner(DeepPeer):
         return int(self.rng.choice(len(allowed), p=self.policy(state, allowed)))
 
 
-class DeepTamerLearner(DeepPeer):
+class DeepTamerLearner(TrainingSession, DeepPeer):
     """Deep TAMER's ``H`` while the person trains, then action biasing ``Q_T + beta_t H``.
 
     :param weight: ``beta_0``.
@@ -182,15 +182,12 @@ class DeepTamerLearner(DeepPeer):
         buffer_size: int = 10_000,
     ) -> None:
         super().__init__(agent, encoded, epsilon, seed)
-        if weight < 0 or not 0 < decay <= 1:
-            raise ValueError(f"need weight >= 0 and decay in (0, 1], got {weight}, {decay}")
+        self.start_session(weight, decay)
         if learning_rate <= 0 or gradient_steps < 1 or batch_size < 1 or buffer_size < 1:
             raise ValueError(
                 "need learning_rate > 0 and gradient_steps, batch_size, buffer_size >= 1; got "
                 f"{learning_rate}, {gradient_steps}, {batch_size}, {buffer_size}"
             )
-        self.weight0 = weight
-        self.decay = decay
         self.credit = credit_weights(credit_window)
         self.gradient_steps = gradient_steps
         self.batch_size = batch_size
@@ -204,26 +201,16 @@ class DeepTamerLearner(DeepPeer):
         self.h_rng = np.random.default_rng([seed, 1])
         self.replay: list[tuple[int, int, float, float]] = []
         """The feedback replay: credited events ``(state, option, w_j, h)``."""
-        self.in_session = True
-        self._session_end = 0
         self._pending = False
         self._h_cache: np.ndarray | None = None
         self._history: list[tuple[int, int, int]] = []  # (s, a, s') of this episode
 
     # --- the human model ---------------------------------------------------------------
-    @property
-    def weight(self) -> float:
-        """``beta_t = beta_0 * decay**t``, ``t`` options since the session ended."""
-        if self.in_session:
-            return float(self.weight0)
-        return float(self.weight0 * self.decay ** (self.updates - self._session_end))
-
     def end_training_session(self) -> None:
         """Fit ``H`` on the last signals, freeze it, and start biasing ``Q_T`` with it."""
         if self.in_session:
             self.h_values()
-            self.in_session = False
-            self._session_end = self.updates
+            self.close_session()
 
     def _events(self, state: int) -> list[tuple[int, int]]:
         """The executed options of this episode up to ``state``, most recent first."""

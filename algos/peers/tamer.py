@@ -60,7 +60,35 @@ def credit_weights(window: float) -> np.ndarray:
     return np.diff(np.minimum(edges, window)) / window
 
 
-class TamerRLLearner(TabularPeer):
+class TrainingSession:
+    """TAMER+RL's schedule (Knox & Stone 2010), for the tabular and the deep peer: ``H`` is
+    learned while the person trains, then frozen and combined with weight
+    ``beta_t = beta_0 * decay**t``, ``t`` the learner's options since the session ended."""
+
+    updates: int
+
+    def start_session(self, weight: float, decay: float) -> None:
+        if weight < 0 or not 0 < decay <= 1:
+            raise ValueError(f"need weight >= 0 and decay in (0, 1], got {weight}, {decay}")
+        self.weight0 = weight
+        self.decay = decay
+        self.in_session = True
+        self._session_end = 0
+
+    @property
+    def weight(self) -> float:
+        """``beta_t = beta_0 * decay**t``, ``t`` options since the session ended."""
+        if self.in_session:
+            return float(self.weight0)
+        return float(self.weight0 * self.decay ** (self.updates - self._session_end))
+
+    def close_session(self) -> None:
+        """``H`` is frozen from now on; ``beta_t`` starts decaying."""
+        self.in_session = False
+        self._session_end = self.updates
+
+
+class TamerRLLearner(TrainingSession, TabularPeer):
     """TAMER while the person trains, then SMDP Q-learning combined with the frozen ``H``.
 
     :param bias: the bias table whose new labels are the feedback signals.
@@ -87,39 +115,25 @@ class TamerRLLearner(TabularPeer):
         credit_window: float = 2.0,
     ) -> None:
         super().__init__(mask, gamma, alpha, epsilon, seed)
-        if weight < 0 or not 0 < decay <= 1 or not 0 < alpha_h <= 1:
-            raise ValueError(
-                "need weight >= 0, decay in (0, 1], alpha_h in (0, 1]; "
-                f"got {weight}, {decay}, {alpha_h}"
-            )
+        if not 0 < alpha_h <= 1:
+            raise ValueError(f"need alpha_h in (0, 1], got {alpha_h}")
         if technique not in TECHNIQUES:
             raise ValueError(f"unknown technique {technique!r}; known: {', '.join(TECHNIQUES)}")
         self.bias = bias
-        self.weight0 = weight
-        self.decay = decay
+        self.start_session(weight, decay)
         self.alpha_h = alpha_h
         self.technique = technique
         self.credit = credit_weights(credit_window)
         self.h = np.zeros(self.mask.shape)
-        self.in_session = True
-        self._session_end = 0
         self._seen = bias.counts.copy()
         self._history: list[tuple[int, int, int]] = []  # (s, a, s') of this episode
 
     # --- the human model ---------------------------------------------------------------
-    @property
-    def weight(self) -> float:
-        """``beta_t = beta_0 * decay**t``, ``t`` options since the session ended."""
-        if self.in_session:
-            return float(self.weight0)
-        return float(self.weight0 * self.decay ** (self.updates - self._session_end))
-
     def end_training_session(self) -> None:
         """Freeze ``H`` (after absorbing the last labels) and start combining it with ``Q``."""
         if self.in_session:
             self._absorb_feedback(None)
-            self.in_session = False
-            self._session_end = self.updates
+            self.close_session()
 
     def _events(self, state: int | None) -> list[tuple[int, int]]:
         """The executed options of this episode up to ``state``, most recent first."""
