@@ -117,3 +117,13 @@ def test_unbounded_peer_passes_the_raw_reward(env: DeepNavEnv) -> None:
     data = agent.replay_buffer.sample(16)
     r_user, raw, _, _ = agent.user_reward(data.observations, data.actions)
     assert th.equal(r_user, raw)
+
+
+def test_visited_states_are_found_by_value_whatever_their_dtype(env: DeepNavEnv) -> None:
+    commanded, _ = env.reset(seed=0, options={"start": env.model.state_names[0]})
+    other, _ = env.reset(seed=0, options={"start": env.model.state_names[1]})
+    data = CommandDataset()
+    data.add(commanded, int(np.flatnonzero(commanded["action_mask"])[0]), +1)
+    # a replay sample holds the uint8 grid as a tensor; the dataset keyed it as numpy
+    batch = {k: th.as_tensor(np.stack([other[k], commanded[k]])) for k in commanded}
+    assert data.rows_of(batch).tolist() == [-1, 0]

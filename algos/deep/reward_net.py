@@ -34,6 +34,12 @@ def _keys(obs: Any) -> tuple[str, ...]:
     return OBS_KEYS + tuple(k for k in OPTIONAL_KEYS if k in obs)
 
 
+def _key(obs: Any, keys: tuple[str, ...]) -> bytes:
+    """The dataset's key of one observation: its values as float32 bytes, so a uint8 grid
+    and the same grid as a float tensor (a replay sample) are the same state."""
+    return b"".join(np.ascontiguousarray(obs[k], dtype=np.float32).tobytes() for k in keys)
+
+
 def zero_sum(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
     """Subtract the mean over applicable options; 0 on inapplicable ones."""
     allowed = (mask > 0.5).to(values.dtype)
@@ -103,7 +109,7 @@ class CommandDataset:
         if not mask[action]:
             raise ValueError(f"action {action} is not applicable in the commanded state")
         keys = _keys(obs)
-        key = b"".join(np.ascontiguousarray(obs[k], dtype=np.float32).tobytes() for k in keys)
+        key = _key(obs, keys)
         if key not in self._index:
             self._index[key] = len(self._index)
             for k in keys:
@@ -123,20 +129,16 @@ class CommandDataset:
         table.counts = self.counts.copy()
         return table.bias()
 
-    def targets_for(self, obs: dict[str, th.Tensor]) -> th.Tensor:
-        """The bias rows of a batch of observations (a replay sample): the commanded
-        observation's row where one matches, 0 elsewhere, as the tabular bias is 0 in every
-        state no command touched."""
+    def rows_of(self, obs: dict[str, th.Tensor]) -> np.ndarray:
+        """The dataset row of each observation of a batch (a replay sample), ``-1`` for an
+        observation no command was given in."""
         keys = _keys(obs)
-        arrays = {k: np.ascontiguousarray(obs[k].cpu().numpy(), dtype=np.float32) for k in keys}
+        arrays = {k: obs[k].cpu().numpy() for k in keys}
         n = len(obs["action_mask"])
-        table = self.targets()
-        rows = np.zeros((n, int(obs["action_mask"].shape[-1])))
-        for i in range(n):
-            index = self._index.get(b"".join(arrays[k][i].tobytes() for k in keys))
-            if index is not None:
-                rows[i, : table.shape[1]] = table[index]
-        return th.as_tensor(rows, dtype=th.float32, device=obs["action_mask"].device)
+        return np.array(
+            [self._index.get(_key({k: arrays[k][i] for k in keys}, keys), -1) for i in range(n)],
+            dtype=np.int64,
+        )
 
     def batch(self, device: th.device | str = "cpu") -> dict[str, th.Tensor]:
         return {
@@ -158,8 +160,7 @@ class CommandDataset:
         keys = _keys(state["observations"])
         for i in range(n):
             obs = {k: state["observations"][k][i] for k in keys}
-            key = b"".join(np.ascontiguousarray(obs[k], dtype=np.float32).tobytes() for k in keys)
-            data._index[key] = i
+            data._index[_key(obs, keys)] = i
             for k in keys:
                 data.observations.setdefault(k, []).append(np.array(obs[k]))
         counts = np.asarray(state["counts"], dtype=np.int64)
@@ -182,7 +183,8 @@ def fit_reward_net(
     the dataset is larger, so a step's cost does not grow with the number of commands.
 
     ``visited`` (observations the agent met, e.g. a replay sample) join every step with their
-    own targets (:meth:`CommandDataset.targets_for`: 0 where no command was given), so the
+    own targets (the commanded row's where :meth:`CommandDataset.rows_of` finds one, else 0,
+    as the tabular bias is 0 in every state no command touched), so the
     network learns the bias of the whole state space, not only of the commanded states;
     without them its output elsewhere is whatever the commanded states generalise to."""
     if len(data) == 0 or steps <= 0:
@@ -191,7 +193,12 @@ def fit_reward_net(
     all_target = th.as_tensor(data.targets(), dtype=th.float32, device=device)
     if visited is not None:
         seen = {k: visited[k].to(device=device, dtype=th.float32) for k in all_obs}
-        seen_target = data.targets_for(visited)
+        rows_seen = th.as_tensor(data.rows_of(visited), device=device)
+        seen_target = th.where(
+            (rows_seen >= 0).unsqueeze(-1),
+            all_target[rows_seen.clamp(min=0)],
+            th.zeros((), device=device),
+        )
     loss = th.zeros(())
     for _ in range(steps):
         if batch_size is not None and len(data) > batch_size:
