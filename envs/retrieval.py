@@ -122,6 +122,16 @@ class TaskModel:
         via, phase = self.split(state)
         return f"{self.via_names[via]}/{PHASES[phase]}"
 
+    def state_index(self, name: str) -> int:
+        """The state of a name ``via/phase`` (:meth:`state_name`'s inverse)."""
+        via, _, phase = name.partition("/")
+        if via not in self.via_names or phase not in PHASES:
+            known = ", ".join(self.via_names)
+            raise KeyError(
+                f"unknown state {name!r}: want VIA/PHASE, VIA in {known}, PHASE in {PHASES}"
+            )
+        return self.state(self.via_names.index(via), PHASES.index(phase))
+
     def option_model(self) -> OptionModel:
         """The task SMDP as an :class:`~envs.smdp.OptionModel` (states ``via/phase``), for
         exact values, ``W`` and ``H_w`` (:mod:`algos.value_iteration`)."""
@@ -532,10 +542,13 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
             raise ValueError(
                 "a physical episode starts at the start: options['state'] is for the task model"
             )
-        names = [m.state_name(s) for s in range(m.n_states)]
-        if name not in names or names.index(name) == m.goal:
-            raise ValueError(f"unknown or goal start state {name!r}; known: {', '.join(names)}")
-        return names.index(name)
+        try:
+            state = m.state_index(name)
+        except KeyError as err:
+            raise ValueError(err.args[0]) from None
+        if state == m.goal:
+            raise ValueError(f"{name!r} is the goal: an episode cannot start there")
+        return state
 
     def action_masks(self) -> np.ndarray:
         """Applicable options in the current state (``bool`` array of ``n_actions``)."""

@@ -213,3 +213,16 @@ def test_durations_are_positive_and_learnable() -> None:
         if terminated or truncated:
             break
     assert math.isfinite(float(np.max(learner.q_task)))
+
+
+def test_task_model_episodes_can_start_in_any_non_goal_state() -> None:
+    env = RetrievalEnv(physics=False)
+    model = env.model
+    for state in range(model.n_states):
+        assert model.state_index(model.state_name(state)) == state
+    carried = model.state_name(model.state(model.object_via, CARRY))
+    assert int(env.reset(seed=0, options={"state": carried})[0]) == model.state_index(carried)
+    with pytest.raises(ValueError, match="is the goal"):
+        env.reset(options={"state": model.state_name(model.goal)})
+    with pytest.raises(ValueError, match="unknown state"):
+        env.reset(options={"state": "via-005/lost"})
