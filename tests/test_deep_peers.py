@@ -11,16 +11,14 @@ from algos.deep.learner import DeepLearner
 from algos.deep.peers import DeepAdviseLearner, DeepTamerLearner
 from algos.peers.tamer import credit_weights
 from algos.tabular import Transition
-from envs.deep_nav import EncodedModel
 from ugrl.config import ConfigError, load_config, with_learner
-from ugrl.deep.learner import trained_agent
+from ugrl.deep.learner import start_from, trained_agent
 from ugrl.evaluation import (
     EvalConfig,
-    PeerParams,
     load_eval_config,
-    make_deep_learner,
     run_evaluation,
     run_grid,
+    run_one,
 )
 from ugrl.experiments.common import Setup, build_setup
 
@@ -38,12 +36,6 @@ def setup() -> Setup:
     )
 
 
-def encoded(learner: DeepLearner) -> EncodedModel:
-    return EncodedModel(
-        observations=learner.observations, slot_actions=learner.slots, mask=learner.mask
-    )
-
-
 def step(setup: Setup, state: int) -> Transition:
     """The first applicable option of ``state`` as a transition (reward 0, not terminal)."""
     model = setup.model
@@ -57,7 +49,7 @@ def step(setup: Setup, state: int) -> Transition:
 def test_tamer_credit_spreads_a_signal_over_the_recent_options(setup: Setup) -> None:
     base = setup.learner
     assert isinstance(base, DeepLearner)
-    tamer = DeepTamerLearner(base.agent, encoded(base), seed=0, credit_window=2.0)
+    tamer = DeepTamerLearner(base.agent, base.encoded_model(), seed=0, credit_window=2.0)
     first = step(setup, setup.model.start)
     tamer.update(first)
     state = first.next_state
@@ -78,7 +70,7 @@ def test_tamer_h_regresses_the_feedback_and_anneals_after_the_session(setup: Set
     base = setup.learner
     assert isinstance(base, DeepLearner)
     tamer = DeepTamerLearner(
-        base.agent, encoded(base), seed=0, weight=2.0, decay=0.5, gradient_steps=50
+        base.agent, base.encoded_model(), seed=0, weight=2.0, decay=0.5, gradient_steps=50
     )
     state = setup.model.start
     options = np.flatnonzero(setup.model.mask[state])
@@ -106,7 +98,9 @@ def test_tamer_h_regresses_the_feedback_and_anneals_after_the_session(setup: Set
 def test_advise_multiplies_the_task_softmax_by_the_feedback_policy(setup: Setup) -> None:
     base = setup.learner
     assert isinstance(base, DeepLearner)
-    advise = DeepAdviseLearner(base.agent, encoded(base), seed=0, consistency=0.8, temperature=0.5)
+    advise = DeepAdviseLearner(
+        base.agent, base.encoded_model(), seed=0, consistency=0.8, temperature=0.5
+    )
     state = setup.model.start
     allowed = setup.model.mask[state]
     options = np.flatnonzero(allowed)
@@ -159,9 +153,9 @@ def test_deep_methods_cannot_plan() -> None:
 def test_h_starts_from_its_seed_not_the_global_generator(setup: Setup) -> None:
     base = setup.learner
     assert isinstance(base, DeepLearner)
-    first = DeepTamerLearner(base.agent, encoded(base), seed=3)
+    first = DeepTamerLearner(base.agent, base.encoded_model(), seed=3)
     th.manual_seed(123)
-    second = DeepTamerLearner(base.agent, encoded(base), seed=3)
+    second = DeepTamerLearner(base.agent, base.encoded_model(), seed=3)
     for a, b in zip(first.h_net.parameters(), second.h_net.parameters(), strict=True):
         assert th.equal(a, b)
 
@@ -176,9 +170,25 @@ def test_pretrained_weights_that_do_not_fit_are_named(setup: Setup, tmp_path: Pa
     other = build_setup(
         config.model_copy(update={"learner": config.learner.model_copy(update={"deep": deep})})
     ).learner
-    assert isinstance(other, DeepLearner)
+    assert isinstance(other, DeepLearner) and isinstance(setup.learner, DeepLearner)
     with pytest.raises(ConfigError, match="deep_pretrained: its networks do not fit this run's"):
-        make_deep_learner("deep_ours", setup, PeerParams(), 0, pretrained=other.agent)
+        start_from(setup.learner.agent, other.agent, "deep_pretrained")
+
+
+def test_a_deep_grid_starts_every_deep_run_from_deep_pretrained(tmp_path: Path) -> None:
+    config = EvalConfig.model_validate(
+        {
+            "seeds": 1,
+            "episodes": 4,
+            "command_episodes": 2,
+            "methods": ["deep_ours"],
+            "users": ["helpful"],
+            "maps": [{"label": "default", "map": {"name": "default"}, "preferred": "via-007"}],
+            "deep_pretrained": str(tmp_path / "no_run"),
+        }
+    )
+    with pytest.raises(ConfigError, match=r"no_run: cannot load a trained run"):
+        run_one(config, 0, "deep_ours", "helpful", 0)
 
 
 def test_the_bundled_deep_grid_validates() -> None:

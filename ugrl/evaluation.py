@@ -86,7 +86,6 @@ from ugrl.experiments.common import Setup, build_setup, save_figure, write_json,
 
 if TYPE_CHECKING:  # the deep stack imports torch: only runs with a deep method load it
     from algos.deep.learner import DeepLearner
-    from algos.deep.smdp_dqn import SMDPDQN
 
 Method = Literal[
     "ours",
@@ -342,16 +341,14 @@ def resolve_targets(setup: Setup, spec: MapSpec) -> dict[str, Any]:
     }
 
 
-def make_learner(
-    method: str, setup: Setup, peers: PeerParams, seed: int, pretrained: SMDPDQN | None = None
-) -> Learner:
+def make_learner(method: str, setup: Setup, peers: PeerParams, seed: int) -> Learner:
     """The learner of ``method`` on ``setup``'s mask and bias table; ``<method>+ps`` plans
     ``setup.config.learner.planning`` backups per option with the same planner for every
     method (``ours`` is ``setup.learner``, built with that setting). A deep method needs a
-    deep ``setup`` and starts from ``pretrained``'s weights if given."""
+    deep ``setup``."""
     base, planned = split_method(method)
     if base in DEEP_METHODS:
-        return make_deep_learner(base, setup, peers, seed, pretrained)
+        return make_deep_learner(base, setup, peers, seed)
     learner = _make_one_step(base, setup, peers, seed)
     if planned and isinstance(learner, MaskedEpsilonGreedy) and learner.planner is None:
         budget = setup.config.learner.planning
@@ -414,27 +411,19 @@ def _make_one_step(method: str, setup: Setup, peers: PeerParams, seed: int) -> L
     raise ValueError(f"unknown method {method!r}; known: {', '.join(METHOD_TITLES)}")
 
 
-def make_deep_learner(
-    method: str, setup: Setup, peers: PeerParams, seed: int, pretrained: SMDPDQN | None = None
-) -> DeepLearner:
+def make_deep_learner(method: str, setup: Setup, peers: PeerParams, seed: int) -> DeepLearner:
     """The learner of a deep ``method`` on ``setup``'s deep agent (``learner.kind: deep``; for
-    ``deep_unbounded`` built with ``user_reward.bounded: false``), its networks first set to
-    ``pretrained``'s (critics with their targets, and the reward network) if given."""
+    ``deep_unbounded`` built with ``user_reward.bounded: false``): ours is that learner, a
+    peer wraps the same agent."""
     from algos.deep.learner import DeepLearner
     from algos.deep.peers import DeepAdviseLearner, DeepTamerLearner
-    from envs.deep_nav import EncodedModel
 
     built = setup.learner
     if not isinstance(built, DeepLearner):
         raise ValueError(f"{method} needs a deep setup (learner.kind: deep), got {setup.kind}")
-    agent = built.agent
-    if pretrained is not None:
-        from ugrl.deep.learner import start_from
-
-        start_from(agent, pretrained, "deep_pretrained")
-    encoded = EncodedModel(
-        observations=built.observations, slot_actions=built.slots, mask=built.mask
-    )
+    if method in ("deep_ours", "deep_unbounded"):
+        return built
+    agent, encoded = built.agent, built.encoded_model()
     epsilon = setup.config.learner.deep.epsilon
     if method == "deep_tamer":
         return DeepTamerLearner(
@@ -458,8 +447,6 @@ def make_deep_learner(
             consistency=peers.advise_consistency,
             temperature=peers.deep_advise_temperature,
         )
-    if method in ("deep_ours", "deep_unbounded"):
-        return DeepLearner(agent, encoded, epsilon, seed)
     raise ValueError(f"unknown deep method {method!r}; known: {', '.join(DEEP_METHODS)}")
 
 
@@ -531,25 +518,18 @@ def run_traced(
         user_reward = user_reward.model_copy(
             update={"bounded": False, "beta": config.peers.unbounded_beta}
         )
-    # loaded before the run's agent is built (and seeds the global generators)
-    from ugrl.deep.learner import trained_agent
-
-    pretrained = (
-        trained_agent(config.deep_pretrained)
-        if family == "deep" and config.deep_pretrained is not None
-        else None
-    )
+    learner_config = config.learner.model_copy(update={"planning": planning, "kind": family})
+    if family == "deep" and config.deep_pretrained is not None:
+        # the guided runs' own start from a trained run (weights only)
+        deep = learner_config.deep.model_copy(update={"checkpoint": config.deep_pretrained})
+        learner_config = learner_config.model_copy(update={"deep": deep})
     run_config = RunConfig(
-        seed=seed,
-        map=spec.map,
-        env=config.env,
-        learner=config.learner.model_copy(update={"planning": planning, "kind": family}),
-        user_reward=user_reward,
+        seed=seed, map=spec.map, env=config.env, learner=learner_config, user_reward=user_reward
     )
     setup = build_setup(run_config)
     model, env, gamma = setup.model, setup.env, config.learner.gamma
     targets = resolve_targets(setup, spec)
-    learner = make_learner(method, setup, config.peers, seed, pretrained)
+    learner = make_learner(method, setup, config.peers, seed)
     feedback = learner.bias if isinstance(learner, GuidedLearner) else setup.bias
     autonomous = config.episodes - config.command_episodes
     n_episodes = config.command_episodes + (setup.budget(autonomous) if autonomous else 0)

@@ -102,6 +102,10 @@ class DeepLearner:
         """Options between two ``SMDPDQN.train`` calls (the agent's ``train_freq``)."""
         agent.set_logger(Logger(folder=None, output_formats=[]))
 
+    def encoded_model(self) -> EncodedModel:
+        """The states this learner observes, for another learner on the same agent (a peer)."""
+        return EncodedModel(self.observations, self.slots, self.mask)
+
     # ------------------------------------------------------------------ acting
 
     def _q_values(self) -> tuple[np.ndarray, np.ndarray]:
