@@ -46,6 +46,7 @@ from perception.metrics import (
     format_report,
     worst_cases,
 )
+from ugrl.experiments.common import write_png
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -135,13 +136,7 @@ def worst_figure(cases: list[tuple[Sample, Any, str]], path: Path, tile: int = 1
     while len(tiles) % 4:
         tiles.append(np.full_like(tiles[0], 255))
     grid = np.vstack([np.hstack(tiles[i : i + 4]) for i in range(0, len(tiles), 4)])
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise OSError(f"could not encode {path}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(buf.tobytes())
-    tmp.replace(path)
+    write_png(path, grid)
 
 
 def best_fps(
