@@ -120,19 +120,27 @@ class DeepLearner:
             )
         return self._cache
 
-    def act(self, state: int, mask: np.ndarray | None = None, explore: bool = True) -> int:
-        """Epsilon-greedy on the network's ``Q_C`` among ``mask`` (default: applicable)."""
+    def scores(self, state: int) -> np.ndarray:
+        """What the greedy choice maximises in ``state``: the network's ``Q_C`` (a peer on
+        the same agent reads another critic)."""
+        return self._q_values()[1][state]
+
+    def _allowed(self, state: int, mask: np.ndarray | None) -> np.ndarray:
         allowed = self.mask[state] if mask is None else np.asarray(mask, dtype=bool)
-        candidates = np.flatnonzero(allowed)
-        if candidates.size == 0:
+        if not allowed.any():
             raise ValueError(f"no applicable option in state {state}")
+        return allowed
+
+    def act(self, state: int, mask: np.ndarray | None = None, explore: bool = True) -> int:
+        """Epsilon-greedy on :meth:`scores` among ``mask`` (default: applicable)."""
+        allowed = self._allowed(state, mask)
         if explore and self.rng.random() < self.epsilon:
-            return int(self.rng.choice(candidates))
-        return best_option(self._q_values()[1][state], allowed)
+            return int(self.rng.choice(np.flatnonzero(allowed)))
+        return best_option(self.scores(state), allowed)
 
     def greedy(self, state: int) -> int:
-        """The greedy option on ``Q_C`` (ties: lowest index), consuming no randomness."""
-        return best_option(self._q_values()[1][state], self.mask[state])
+        """The greedy option on :meth:`scores` (ties: lowest index), consuming no randomness."""
+        return best_option(self.scores(state), self.mask[state])
 
     # ------------------------------------------------------------------ learning
 

@@ -87,23 +87,6 @@ class DeepPeer(DeepLearner):
         """What the greedy choice maximises in ``state``: the task critic ``Q_T``."""
         return self._q_values()[0][state]
 
-    def _allowed(self, state: int, mask: np.ndarray | None) -> np.ndarray:
-        allowed = self.mask[state] if mask is None else np.asarray(mask, dtype=bool)
-        if not allowed.any():
-            raise ValueError(f"no applicable option in state {state}")
-        return allowed
-
-    def act(self, state: int, mask: np.ndarray | None = None, explore: bool = True) -> int:
-        """Epsilon-greedy on :meth:`scores` among ``mask`` (default: applicable)."""
-        allowed = self._allowed(state, mask)
-        if explore and self.rng.random() < self.epsilon:
-            return int(self.rng.choice(np.flatnonzero(allowed)))
-        return best_option(self.scores(state), allowed)
-
-    def greedy(self, state: int) -> int:
-        """The greedy option on :meth:`scores` (ties: lowest index), consuming no randomness."""
-        return best_option(self.scores(state), self.mask[state])
-
 
 class DeepAdviseLearner(DeepPeer):
     """Advise's ``pi ∝ P_Q * P_F`` with ``P_Q`` a softmax of ``Q_T`` at ``temperature``.
