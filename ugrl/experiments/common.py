@@ -208,9 +208,10 @@ def uncovered_starts(setup: Setup) -> list[str]:
     options reaches the goal (:func:`algos.value_iteration.uncovered_states`)."""
     env, model = setup.env, setup.model
     goal = model.state_names[model.goal]
+    stranded = set(model.stranded)  # a property that scans the mask
     return [
         env.no_option_reason(s)
-        if s in model.stranded
+        if s in stranded
         else f"{env.gmap.where(f'via {model.state_names[s]}')}: no route of options from via "
         f"point {model.state_names[s]!r} reaches the goal {goal!r}"
         for s in uncovered_states(model, setup.optimal_q_task)
