@@ -308,9 +308,9 @@ class BasketDetector:
 
         distance: float | None = None
         position: tuple[float, float, float] | None = None
+        rows, cols = np.nonzero(window)  # the blob's pixels, in the window
         if depth is not None:
             zwin = depth[y0:y1, x0:x1]
-            rows, cols = np.nonzero(window)
             zs = zwin[rows, cols]
             ok = np.isfinite(zs) & (zs > 0)
             if ok.any():
@@ -324,7 +324,9 @@ class BasketDetector:
             distance = self._size_distance(w, area, dv, pitch, f) * ray
         # the whole basket in view: its centre seen from above, else the visible part's
         du_centre = (
-            None if border or occluded else _plan_centre_du(window, x0, y0, f, pitch, w_img, h_img)
+            None
+            if border or occluded
+            else _plan_centre_du(rows, cols, x0, y0, f, pitch, w_img, h_img)
         )
         bearing = math.atan2(-(du if du_centre is None else du_centre), 1.0)
 
@@ -428,7 +430,14 @@ MIN_BELOW_HORIZON = 0.02
 
 
 def _plan_centre_du(
-    window: np.ndarray, x0: int, y0: int, f: float, pitch: float, width: int, height: int
+    rows: np.ndarray,
+    cols: np.ndarray,
+    x0: int,
+    y0: int,
+    f: float,
+    pitch: float,
+    width: int,
+    height: int,
 ) -> float | None:
     """The image column (normalised, ``du``) of the blob's centre seen from above.
 
@@ -438,8 +447,8 @@ def _plan_centre_du(
     (``t^3``, with ``t`` the ray's length to the plane per unit of height), which is exact
     for the top face and the floor inside; the area-weighted centre is projected back.
     ``None`` when a pixel is too near the horizon for the plane to be meaningful.
+    ``rows``/``cols``: the blob's pixels in the window at ``(x0, y0)``.
     """
-    rows, cols = np.nonzero(window)
     du = (cols + (x0 + 0.5 - width / 2.0)) / f
     dv = (rows + (y0 + 0.5 - height / 2.0)) / f
     cp, sp = math.cos(pitch), math.sin(pitch)
