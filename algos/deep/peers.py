@@ -53,7 +53,7 @@ from algos.deep.policies import slots_to_actions
 from algos.deep.reward_net import UserRewardNet
 from algos.deep.smdp_dqn import SMDPDQN
 from algos.peers.advise import log_feedback_policy
-from algos.peers.tamer import TrainingSession, credit_weights
+from algos.peers.tamer import TrainingSession
 from algos.tabular import Transition, best_option
 from envs.deep_nav import EncodedModel
 
@@ -165,13 +165,12 @@ class DeepTamerLearner(TrainingSession, DeepPeer):
         buffer_size: int = 10_000,
     ) -> None:
         super().__init__(agent, encoded, epsilon, seed)
-        self.start_session(weight, decay)
+        self.start_session(weight, decay, credit_window)
         if learning_rate <= 0 or gradient_steps < 1 or batch_size < 1 or buffer_size < 1:
             raise ValueError(
                 "need learning_rate > 0 and gradient_steps, batch_size, buffer_size >= 1; got "
                 f"{learning_rate}, {gradient_steps}, {batch_size}, {buffer_size}"
             )
-        self.credit = credit_weights(credit_window)
         self.gradient_steps = gradient_steps
         self.batch_size = batch_size
         self.buffer_size = buffer_size
@@ -186,7 +185,6 @@ class DeepTamerLearner(TrainingSession, DeepPeer):
         """The feedback replay: credited events ``(state, option, w_j, h)``."""
         self._pending = False
         self._h_cache: np.ndarray | None = None
-        self._history: list[tuple[int, int, int]] = []  # (s, a, s') of this episode
 
     # --- the human model ---------------------------------------------------------------
     def end_training_session(self) -> None:
@@ -194,12 +192,6 @@ class DeepTamerLearner(TrainingSession, DeepPeer):
         if self.in_session:
             self.h_values()
             self.close_session()
-
-    def _events(self, state: int) -> list[tuple[int, int]]:
-        """The executed options of this episode up to ``state``, most recent first."""
-        if not self._history or self._history[-1][2] != state:
-            return []
-        return [(s, a) for s, a, _ in reversed(self._history)]
 
     def feedback(self, state: int, action: int, signal: float) -> None:
         """Credit the signal over the recent events into the replay (ignored after the session)."""
@@ -251,14 +243,12 @@ class DeepTamerLearner(TrainingSession, DeepPeer):
         """Action biasing after the session: ``Q_T + beta_t H``."""
         return self._q_values()[0][state] + self.weight * self.h_values()[state]
 
-    def _h_greedy(self, state: int, allowed: np.ndarray, randomise: bool) -> int:
-        """``argmax_a H(s,a)`` over ``allowed``, ties by ``Q_T``, then at random (or lowest)."""
-        candidates = np.flatnonzero(allowed)
-        h = self.h_values()[state, candidates]
-        candidates = candidates[h == h.max()]
-        q = self._q_values()[0][state, candidates]
-        candidates = candidates[q == q.max()]
-        return int(self.rng.choice(candidates)) if randomise else int(candidates[0])
+    def h_row(self, state: int) -> np.ndarray:
+        return self.h_values()[state]
+
+    def q_row(self, state: int) -> np.ndarray:
+        """``Q_T``: ties of ``H`` go to the task critic."""
+        return self._q_values()[0][state]
 
     def act(self, state: int, mask: np.ndarray | None = None, explore: bool = True) -> int:
         """Greedy on ``H`` in the session (TAMER), then epsilon-greedy on ``Q_T + beta_t H``."""
@@ -278,8 +268,5 @@ class DeepTamerLearner(TrainingSession, DeepPeer):
         """Train the agent on the executed option (``DeepLearner.update``) and remember it
         for credit assignment; returns ``beta_t H(s, a)``, the bias of the choice."""
         super().update(t)
-        if self._history and self._history[-1][2] != t.state:
-            self._history.clear()
-        self._history.append((t.state, t.action, t.next_state))
-        del self._history[: -len(self.credit)]
+        self._remember(t)
         return self.weight * float(self.h_values()[t.state, t.action])

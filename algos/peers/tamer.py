@@ -66,14 +66,17 @@ class TrainingSession:
     ``beta_t = beta_0 * decay**t``, ``t`` the learner's options since the session ended."""
 
     updates: int
+    rng: np.random.Generator
 
-    def start_session(self, weight: float, decay: float) -> None:
+    def start_session(self, weight: float, decay: float, credit_window: float) -> None:
         if weight < 0 or not 0 < decay <= 1:
             raise ValueError(f"need weight >= 0 and decay in (0, 1], got {weight}, {decay}")
         self.weight0 = weight
         self.decay = decay
+        self.credit = credit_weights(credit_window)
         self.in_session = True
         self._session_end = 0
+        self._history: list[tuple[int, int, int]] = []  # (s, a, s') of this episode
 
     @property
     def weight(self) -> float:
@@ -86,6 +89,38 @@ class TrainingSession:
         """``H`` is frozen from now on; ``beta_t`` starts decaying."""
         self.in_session = False
         self._session_end = self.updates
+
+    # --- credit assignment over the options of the episode -------------------------------
+    def _remember(self, t: Transition) -> None:
+        """Keep the executed option for credit (the last ``len(credit)`` of this episode)."""
+        if self._history and self._history[-1][2] != t.state:
+            self._history.clear()
+        self._history.append((t.state, t.action, t.next_state))
+        del self._history[: -len(self.credit)]
+
+    def _events(self, state: int | None) -> list[tuple[int, int]]:
+        """The executed options of this episode up to ``state``, most recent first."""
+        if state is None or not self._history or self._history[-1][2] != state:
+            return []
+        return [(s, a) for s, a, _ in reversed(self._history)]
+
+    # --- TAMER's choice --------------------------------------------------------------------
+    def h_row(self, state: int) -> np.ndarray:
+        """``H(state, .)``."""
+        raise NotImplementedError
+
+    def q_row(self, state: int) -> np.ndarray:
+        """The reinforcement learner's ``Q(state, .)`` (ties of ``H`` go to it)."""
+        raise NotImplementedError
+
+    def _h_greedy(self, state: int, allowed: np.ndarray, randomise: bool) -> int:
+        """``argmax_a H(s,a)`` over ``allowed``, ties by ``Q``, then at random (or lowest)."""
+        candidates = np.flatnonzero(allowed)
+        h = self.h_row(state)[candidates]
+        candidates = candidates[h == h.max()]
+        q = self.q_row(state)[candidates]
+        candidates = candidates[q == q.max()]
+        return int(self.rng.choice(candidates)) if randomise else int(candidates[0])
 
 
 class TamerRLLearner(TrainingSession, TabularPeer):
@@ -120,13 +155,11 @@ class TamerRLLearner(TrainingSession, TabularPeer):
         if technique not in TECHNIQUES:
             raise ValueError(f"unknown technique {technique!r}; known: {', '.join(TECHNIQUES)}")
         self.bias = bias
-        self.start_session(weight, decay)
+        self.start_session(weight, decay, credit_window)
         self.alpha_h = alpha_h
         self.technique = technique
-        self.credit = credit_weights(credit_window)
         self.h = np.zeros(self.mask.shape)
         self._seen = bias.counts.copy()
-        self._history: list[tuple[int, int, int]] = []  # (s, a, s') of this episode
 
     # --- the human model ---------------------------------------------------------------
     def end_training_session(self) -> None:
@@ -134,12 +167,6 @@ class TamerRLLearner(TrainingSession, TabularPeer):
         if self.in_session:
             self._absorb_feedback(None)
             self.close_session()
-
-    def _events(self, state: int | None) -> list[tuple[int, int]]:
-        """The executed options of this episode up to ``state``, most recent first."""
-        if state is None or not self._history or self._history[-1][2] != state:
-            return []
-        return [(s, a) for s, a, _ in reversed(self._history)]
 
     def _absorb_feedback(self, state: int | None) -> None:
         """Credit every label given since the last call (TAMER's update, module docstring)."""
@@ -165,14 +192,11 @@ class TamerRLLearner(TrainingSession, TabularPeer):
             return self.q[state] + self.weight * self.h[state]
         return self.q[state]
 
-    def _h_greedy(self, state: int, allowed: np.ndarray, randomise: bool) -> int:
-        """``argmax_a H(s,a)`` over ``allowed``, ties by ``Q``, then at random (or lowest)."""
-        candidates = np.flatnonzero(allowed)
-        h = self.h[state, candidates]
-        candidates = candidates[h == h.max()]
-        q = self.q[state, candidates]
-        candidates = candidates[q == q.max()]
-        return int(self.rng.choice(candidates)) if randomise else int(candidates[0])
+    def h_row(self, state: int) -> np.ndarray:
+        return self.h[state]
+
+    def q_row(self, state: int) -> np.ndarray:
+        return self.q[state]
 
     def _follows_h(self, explore: bool) -> bool:
         """Whether this choice is ``H``'s: always in the session; control sharing after it."""
@@ -208,10 +232,7 @@ class TamerRLLearner(TrainingSession, TabularPeer):
         if self.technique == "reward_shaping" and not self.in_session:
             shaping = used
         self.q_step(t, shaping, float(masked_max(self.q[t.next_state], t.next_mask)))
-        if self._history and self._history[-1][2] != t.state:
-            self._history.clear()
-        self._history.append((t.state, t.action, t.next_state))
-        del self._history[: -len(self.credit)]
+        self._remember(t)
         return used
 
 
