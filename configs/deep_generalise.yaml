@@ -52,7 +52,7 @@ agent:
   buffer_size: 5000       # the replay buffer is checkpointed with the model: keep it small
   learning_starts: 500
   batch_size: 64
-  train_freq: 1           # one gradient step per vector step: 8 samples (train.n_envs)
+  train_freq: 1           # one gradient step per vector step: 32 samples (train.n_envs)
   gradient_steps: 1
   target_update_interval: 500
   exploration_fraction: 0.3
@@ -75,7 +75,7 @@ user:
   probability: 0.05       # a random applicable option commanded at 5% of the decisions
 train:
   total_timesteps: 4000
-  n_envs: 8               # envs stepped together: batched action choice, 8 samples a step
+  n_envs: 32              # envs stepped together: batched action choice, 32 samples a step (docs/deep.md, "Throughput")
   checkpoint_every: 1000
   log_interval: 20
   progress_bar: false

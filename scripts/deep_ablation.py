@@ -21,6 +21,7 @@ def main() -> None:
     parser.add_argument(
         "--held-out-per-style", type=int, default=None, help="fewer held-out maps per style"
     )
+    parser.add_argument("--only", nargs="+", default=None, help="run these variants only")
     args = parser.parse_args()
     config = load_deep_config(args.config)
     if args.held_out_per_style is not None and config.maps.held_out_styled is not None:
@@ -28,7 +29,7 @@ def main() -> None:
         config = config.model_copy(
             update={"maps": config.maps.model_copy(update={"held_out_styled": styled})}
         )
-    run_ablation(config, args.out, args.seed)
+    run_ablation(config, args.out, args.seed, args.only)
     print((args.out / "ablation.md").read_text(encoding="utf-8"))
 
 

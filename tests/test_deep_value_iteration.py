@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch as th
 
-from algos.deep.value_iteration import GraphValueIteration
+from algos.deep.value_iteration import NO_ROUTE, GraphValueIteration, shortest_codes
 from algos.value_iteration import task_q_values
 from envs.deep_nav import DeepNavEnv
 from envs.maps import generate_map
@@ -75,3 +75,22 @@ def test_slot_permutation_permutes_the_values(env: DeepNavEnv) -> None:
 def test_bad_parameters_are_refused() -> None:
     with pytest.raises(ValueError, match="gamma"):
         GraphValueIteration(1.0, 30.0)
+
+
+def test_values_are_the_rate_times_the_shortest_codes_with_its_gradient(env: DeepNavEnv) -> None:
+    """``log V = -rate * d`` on the shortest route, the same from uint8 or float codes, and
+    the rate's gradient is what Bellman-Ford's max would pass back: ``-rate * d``."""
+    obs, _ = env.reset(options={"map": 2})
+    goal = th.as_tensor(obs["slots"][None, :, 8] > 0.5)
+    graph = th.as_tensor(obs["graph"][None])
+    codes = shortest_codes(graph, goal, n_primitives=2)
+    assert th.equal(codes.durations, shortest_codes(graph.float(), goal, 2).durations)
+    layer = GraphValueIteration(GAMMA, 30.0)
+    values = layer.log_values(graph, goal)
+    reachable = codes.durations < float(NO_ROUTE)
+    rate = float(layer.log_rate.detach().exp())
+    expected = -rate * codes.durations[reachable] / 255.0
+    np.testing.assert_allclose(values[reachable].detach(), expected, rtol=1e-6)
+    values[reachable].sum().backward()
+    assert layer.log_rate.grad is not None
+    assert float(layer.log_rate.grad) == pytest.approx(float(expected.sum()), rel=1e-6)

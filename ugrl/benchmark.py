@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from algos.tabular import Transition
-from ugrl.config import RunConfig
+from ugrl.config import CONFIG_DIR, RunConfig
 from ugrl.experiments.common import build_setup, write_json
 
 
@@ -123,18 +123,14 @@ def bench_harmonic(fast: bool) -> dict[str, Any]:
 
 
 def bench_deep(steps: int) -> dict[str, Any]:
-    """Samples per second of the deep options agent (collection and training), CPU."""
-    deep = importlib.import_module("algos.deep")
-    nav = importlib.import_module("envs.deep_nav")
-    from envs.maps import generate_map
-
-    env = nav.DeepNavEnv(
-        generate_map(24, seed=0), max_via=8, grid_size=12, random_start=True, max_options=10
-    )
-    agent = deep.SMDPDQN("DeepNavQPolicy", env, learning_starts=0, seed=0, device="cpu")
-    started = time.perf_counter()
-    agent.learn(steps)
-    return {"samples": steps, "samples_per_s": _rate(steps, time.perf_counter() - started)}
+    """CPU samples per second of the deep options agent while it learns (env steps, action
+    choice and gradient steps), as shipped in ``configs/deep_generalise.yaml``: the
+    :data:`ugrl.deep.throughput.SHIPPED` row of ``scripts/bench_deep.py``."""
+    config = importlib.import_module("ugrl.deep.config")
+    throughput = importlib.import_module("ugrl.deep.throughput")
+    run = config.load_deep_config(CONFIG_DIR / "deep_generalise.yaml")
+    (row,) = throughput.measure(run, steps, variants=[throughput.SHIPPED])
+    return {"samples": steps, "samples_per_s": row["samples_per_s_cpu"]}
 
 
 def bench_detector(frames: int, seed: int = 0) -> dict[str, Any]:

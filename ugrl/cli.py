@@ -9,9 +9,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ugrl.config import LEARNER_KINDS, ConfigError, RunConfig, load_config
+from ugrl.config import CONFIG_DIR, LEARNER_KINDS, ConfigError, RunConfig, load_config
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_CONFIG = CONFIG_DIR / "paper.yaml"
 
 

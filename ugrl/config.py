@@ -65,6 +65,9 @@ class EnvConfig(Section):
     )
 
 
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+"""The bundled configs (``configs/``)."""
+
 LEARNER_KINDS = ("tabular", "deep")
 
 

@@ -254,6 +254,9 @@ class DeepNavQPolicy(DQNPolicy):
         value_prior: dict[str, Any] | None = None,
     ) -> None:
         self.value_prior = value_prior
+        if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
+            # many small tensors: one multi-tensor update, the same numbers as one per tensor
+            optimizer_kwargs = {"foreach": True}
         super().__init__(
             observation_space,
             action_space,

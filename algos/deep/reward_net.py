@@ -51,6 +51,9 @@ def zero_sum(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
 class UserRewardNet(nn.Module):
     """``r_U^psi``: a DeepNav encoder and a slot-shared head, zero-sum per state.
 
+    It has no layer that acts differently in training and evaluation (no dropout, no batch
+    norm), so the agent never switches its mode between a fit and a use.
+
     :param features_dim: per-slot embedding size of the encoder.
     :param net_arch: hidden layers of the per-slot head.
     :param encoder_kwargs: more kwargs of its :class:`algos.deep.policies.DeepNavExtractor`
@@ -81,8 +84,11 @@ class UserRewardNet(nn.Module):
         nn.init.zeros_(last.bias)
 
     def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
-        """Raw (unscaled, unclamped) zero-sum user reward, ``(batch, n_actions)``."""
-        obs = {k: v.float() for k, v in obs.items()}
+        """Raw (unscaled, unclamped) zero-sum user reward, ``(batch, n_actions)``.
+
+        Keys may keep their observation dtypes (uint8 grid and graph, int8 mask): the encoder
+        scales what it reads, so no key is copied to float that the encoder does not use."""
+        obs = {**obs, "slots": obs["slots"].float()}
         raw = slots_to_actions(self.head(self.encoder(obs)))
         return zero_sum(raw, obs["action_mask"])
 
@@ -99,6 +105,8 @@ class CommandDataset:
         self.counts: np.ndarray = np.zeros((0, 0), dtype=np.int64)
         self._index: dict[bytes, int] = {}
         self.n_commands = 0
+        self._cache: dict[str, Any] = {}
+        """``batch`` tensors and ``targets`` until the next command (one fit per train call)."""
 
     def __len__(self) -> int:
         return len(self._index)
@@ -119,32 +127,39 @@ class CommandDataset:
             self.counts = grown
         self.counts[self._index[key], action] += sign
         self.n_commands += 1
+        self._cache.clear()
 
     def masks(self) -> np.ndarray:
         return np.asarray(self.observations["action_mask"], dtype=bool)
 
     def targets(self) -> np.ndarray:
         """Zero-sum bias rows, computed by :class:`algos.bias.BiasTable`."""
-        table = BiasTable(self.masks())
-        table.counts = self.counts.copy()
-        return table.bias()
+        if "targets" not in self._cache:
+            table = BiasTable(self.masks())
+            table.counts = self.counts.copy()
+            self._cache["targets"] = table.bias()
+        return self._cache["targets"]
 
     def rows_of(self, obs: dict[str, th.Tensor]) -> np.ndarray:
         """The dataset row of each observation of a batch (a replay sample), ``-1`` for an
         observation no command was given in."""
         keys = _keys(obs)
-        arrays = {k: obs[k].cpu().numpy() for k in keys}
+        # the keys of _key, made for the whole batch at once
+        arrays = [np.ascontiguousarray(obs[k].cpu().numpy(), dtype=np.float32) for k in keys]
         n = len(obs["action_mask"])
         return np.array(
-            [self._index.get(_key({k: arrays[k][i] for k in keys}, keys), -1) for i in range(n)],
+            [self._index.get(b"".join(a[i].tobytes() for a in arrays), -1) for i in range(n)],
             dtype=np.int64,
         )
 
     def batch(self, device: th.device | str = "cpu") -> dict[str, th.Tensor]:
-        return {
-            k: th.as_tensor(np.asarray(v), dtype=th.float32, device=device)
-            for k, v in self.observations.items()
-        }
+        """The commanded observations as tensors, each key in its observation dtype."""
+        key = f"batch:{device}"
+        if key not in self._cache:
+            self._cache[key] = {
+                k: th.as_tensor(np.asarray(v), device=device) for k, v in self.observations.items()
+            }
+        return self._cache[key]
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -192,7 +207,7 @@ def fit_reward_net(
     all_obs = data.batch(device)
     all_target = th.as_tensor(data.targets(), dtype=th.float32, device=device)
     if visited is not None:
-        seen = {k: visited[k].to(device=device, dtype=th.float32) for k in all_obs}
+        seen = {k: visited[k].to(device=device, dtype=all_obs[k].dtype) for k in all_obs}
         rows_seen = th.as_tensor(data.rows_of(visited), device=device)
         seen_target = th.where(
             (rows_seen >= 0).unsqueeze(-1),

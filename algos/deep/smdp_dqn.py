@@ -170,7 +170,7 @@ class SMDPDQN(DQN):
             self.device
         )
         self.reward_optimizer = th.optim.Adam(
-            self.reward_net.parameters(), lr=self.reward_learning_rate
+            self.reward_net.parameters(), lr=self.reward_learning_rate, foreach=True
         )
 
     # ----------------------------------------------------------------- commands
@@ -189,7 +189,6 @@ class SMDPDQN(DQN):
     ) -> float:
         """Train ``r_U^psi`` on the logged commands (and on ``visited`` observations, whose
         targets are 0 where no command was given); returns the last loss."""
-        self.reward_net.train()
         return fit_reward_net(
             self.reward_net,
             self.reward_optimizer,
@@ -220,7 +219,6 @@ class SMDPDQN(DQN):
             if len(self.commands) == 0:
                 raw = th.zeros_like(q_act)
             else:
-                self.reward_net.eval()
                 raw = self.beta * th.gather(self.reward_net(observations), 1, actions.long())
             if self.bounds is None:
                 inf = th.full_like(raw, float("inf"))

@@ -9,6 +9,7 @@ the base config split into sets by how they were made (``style_of``: generated s
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -49,15 +50,23 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
         "agent": {"graph_rounds": 3, "grid_encoder": True},
     },
     "12 styles, value iteration to the fixed point (shipped)": {},
+    "value iteration to the fixed point, 8 envs (a gradient step per 8 samples)": {
+        "train": {"n_envs": 8}
+    },
     "value iteration to the fixed point, untrained (no gradient step)": {
         "train": {"total_timesteps": 1}
     },
 }
 
 
-def run_ablation(config: DeepRunConfig, out: Path, seed: int = 0) -> dict[str, Any]:
-    """Every variant of :data:`VARIANTS` on ``config``; writes ``ablation.json`` and
-    ``ablation.md`` under ``out`` and returns the rows."""
+def run_ablation(
+    config: DeepRunConfig, out: Path, seed: int = 0, only: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """Every variant of :data:`VARIANTS` (or the ``only`` ones) on ``config``; writes
+    ``ablation.json`` and ``ablation.md`` under ``out`` and returns the rows."""
+    unknown = sorted(set(only or ()) - set(VARIANTS))
+    if unknown:
+        raise ValueError(f"unknown ablation variant(s) {unknown}; known: {list(VARIANTS)}")
     set_torch_threads(config)
     held = held_out_maps(config)
     sets: dict[str, list[Any]] = {}
@@ -66,6 +75,8 @@ def run_ablation(config: DeepRunConfig, out: Path, seed: int = 0) -> dict[str, A
     envs = {name: make_env(config, maps, random_start=False) for name, maps in sets.items()}
     rows = []
     for name, overrides in VARIANTS.items():
+        if only is not None and name not in only:
+            continue
         run = with_overrides(config, overrides).model_copy(update={"seed": seed})
         train_maps = train_maps_of(run)
         started, cpu = time.perf_counter(), time.process_time()

@@ -8,12 +8,16 @@ shared machine inflates every variant alike and the ratios stay comparable.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from ugrl.deep.build import make_agent, make_vec_env, set_torch_threads
 from ugrl.deep.config import DeepRunConfig, train_maps_of, with_overrides
+
+SHIPPED = "as configured (deep_generalise.yaml: 32 envs, train_freq 1, 1 reward-net step)"
+"""The variant of the config as written (no override)."""
 
 VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "1 env, train_freq 4, 4 reward-net steps": {
@@ -24,19 +28,32 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
         "train": {"n_envs": 1},
         "agent": {"train_freq": 4, "reward_gradient_steps": 1},
     },
-    "8 envs, train_freq 1, 1 reward-net step (shipped)": {},
+    "8 envs, train_freq 1 (a gradient step per 8 samples)": {"train": {"n_envs": 8}},
+    "16 envs, train_freq 1 (a gradient step per 16 samples)": {"train": {"n_envs": 16}},
+    SHIPPED: {},
 }
+"""Overrides of the config per variant: the cost of a sample is one env step plus a share of
+a batched action choice and of a gradient step (``n_envs`` samples per ``train_freq``)."""
 
 
 def measure(
-    config: DeepRunConfig, samples: int = 2000, warmup: int = 600, commands: int = 50
+    config: DeepRunConfig,
+    samples: int = 2000,
+    warmup: int = 600,
+    commands: int = 50,
+    variants: Sequence[str] | None = None,
 ) -> list[dict[str, Any]]:
-    """CPU samples/s of every variant of :data:`VARIANTS` on ``config``'s training maps."""
+    """CPU samples/s of ``variants`` (default: all of :data:`VARIANTS`) on ``config``'s
+    training maps, with ``commands`` user commands in the reward data; ``ratio`` is to the
+    first variant measured. ``warmup`` samples run first, untimed: keep it at least
+    ``agent.learning_starts``, so that the timed samples include the gradient steps."""
     set_torch_threads(config)
     maps = train_maps_of(config)
     rows: list[dict[str, Any]] = []
-    for name, overrides in VARIANTS.items():
-        run = with_overrides(config, overrides)
+    for name in VARIANTS if variants is None else variants:
+        if name not in VARIANTS:
+            raise ValueError(f"unknown throughput variant {name!r}; known: {list(VARIANTS)}")
+        run = with_overrides(config, VARIANTS[name])
         env = make_vec_env(run, maps)
         agent = make_agent(run, env)
         agent.learn(warmup)
