@@ -18,8 +18,8 @@ before the next decision:
 Priorities (``planning`` backups per executed option at most, while above ``threshold``):
 
 * after a backup of ``(s, a)`` that moved its values by ``d``, ``(s, a)`` itself keeps
-  ``d (1 - alpha) / alpha`` (what a deterministic outcome still owes) and, when ``(s, a)`` has
-  several outcomes, ``d``;
+  ``d (1 - alpha) / alpha`` (what a deterministic outcome still owes; ``alpha`` the learner's
+  ``backup_step``: its ``alpha``, 1 for Advise) and, when ``(s, a)`` has several outcomes, ``d``;
 * when the state values ``V(s) = max_a Q(s, a)`` of any planned table move by ``D``, every
   experienced predecessor ``(p, b)`` gets ``D * E[gamma ** tau ; s' = s | p, b]``, and, for a
   learner whose reward at ``s`` depends on the values at ``s`` (ours: the bounds come from
@@ -35,9 +35,11 @@ settles that question where it is given: the user chose the option to take there
 robot does not leave the user's route to try alternatives the user has ruled on.
 
 Planned backups are not experience: the learner's ``updates`` counter (which TAMER's weight
-anneals on) is restored after each sweep. A deterministic model draws no randomness, so a
-seeded run reproduces its tables bit for bit; several outcomes are sampled from the planner's
-own generator.
+anneals on) is restored after each sweep, and a modelled transition goes to the learner's
+``planned_update``: its ``update``, but for a learner whose update counts evidence (Advise:
+Bayesian Q-learning's posterior mean moves, its counts do not). A deterministic
+model draws no randomness, so a seeded run reproduces its tables bit for bit; several
+outcomes are sampled from the planner's own generator.
 """
 
 from __future__ import annotations
@@ -148,13 +150,22 @@ class Plannable(Protocol):
 
     mask: np.ndarray
     gamma: float
-    alpha: float
     updates: int
     state_coupled_rewards: bool
     """The reward at ``s`` depends on the learner's values at ``s`` (ours: the bounds), so a
     change of ``V(s)`` makes every option of ``s`` due."""
 
     def update(self, t: Transition) -> float: ...
+
+    def planned_update(self, t: Transition) -> None:
+        """Back up one modelled transition (``MaskedEpsilonGreedy``: ``update``)."""
+        ...
+
+    @property
+    def backup_step(self) -> float:
+        """The fraction of the way to its target one backup moves an entry
+        (``MaskedEpsilonGreedy``: ``alpha``)."""
+        ...
 
     def planned_tables(self) -> tuple[np.ndarray, ...]:
         """The value tables planning keeps consistent (ours: ``Q_T`` and ``Q_C``)."""
@@ -240,7 +251,7 @@ class PrioritizedSweeping:
 
     def _owe(self, state: int, action: int, change: float, force: bool = False) -> None:
         """Priority ``(state, action)`` keeps after a backup that moved it by ``change``."""
-        alpha = self.learner.alpha
+        alpha = self.learner.backup_step
         owed = change * (1.0 - alpha) / alpha
         if self.model.stochastic(state, action):
             owed = max(owed, change)
@@ -281,7 +292,7 @@ class PrioritizedSweeping:
                     break
                 priority[s, a] = 0.0
                 before = self._entries(s, a)
-                learner.update(self.model.sample(s, a, self.rng))
+                learner.planned_update(self.model.sample(s, a, self.rng))
                 self._owe(s, a, _moved(self._entries(s, a), before))
                 self._propagate(s, a)
                 done += 1

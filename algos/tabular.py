@@ -115,6 +115,17 @@ class MaskedEpsilonGreedy:
             None if budget == 0 else PrioritizedSweeping(self, budget, threshold, seed=self.seed)
         )
 
+    def planned_update(self, t: Transition) -> None:
+        """Back up one modelled transition for the planner: the learner's own ``update``
+        (Advise overrides it: its update counts evidence, a modelled transition is none)."""
+        self.update(t)
+
+    @property
+    def backup_step(self) -> float:
+        """The fraction of the way to its target that one backup moves an entry, from which
+        the planner estimates what a backup still owes: ``alpha``."""
+        return self.alpha
+
     def planned(self, t: Transition, before: tuple[float, ...]) -> None:
         """Call at the end of ``update``: hands the transition to the planner (if any), with
         the planned-table entries of ``(t.state, t.action)`` from before the update."""

@@ -169,6 +169,24 @@ def test_bql_moment_update_follows_dearden() -> None:
     assert bql.beta[0, 1] == pytest.approx(0.1 + (b2 - b1**2) / 2 + b1**2 / 4)
 
 
+def test_bql_planned_backup_re_evaluates_the_counted_evidence() -> None:
+    """Two real returns from (0, 0), one into each successor; a planned backup over both
+    outcomes re-evaluates them at the successors' current means and adds no sample."""
+    bql = BayesianQ(np.ones((3, 2), dtype=bool))
+    gamma, d = 0.9, 0.9**2
+    to1 = Transition(0, 0, 0.0, 2.0, 1, np.array([True, True]), False)
+    to2 = to1._replace(next_state=2)
+    bql.update(to1, gamma)
+    bql.update(to2, gamma)
+    counts = [bql.lam.copy(), bql.alpha.copy(), bql.beta.copy()]
+    bql.mean[1], bql.mean[2] = [0.2, 0.5], [0.4, 0.1]  # the successors' values moved since
+    bql.planned_update([(0.5, to1), (0.5, to2)], gamma)
+    # (lam_prior mu_prior + n E[M1]) / lam: n = 2 real returns, E[M1] = d (0.5 + 0.4) / 2
+    assert bql.mean[0, 0] == pytest.approx(2 * d * 0.45 / 3)
+    for before, after in zip(counts, [bql.lam, bql.alpha, bql.beta], strict=True):
+        np.testing.assert_array_equal(after, before)
+
+
 def test_bql_mean_converges_on_a_deterministic_chain() -> None:
     bql = BayesianQ(np.ones((2, 2), dtype=bool))
     for _ in range(400):

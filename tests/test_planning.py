@@ -181,6 +181,56 @@ def test_peers_plan_through_their_own_update() -> None:
         assert values[0, 1] == pytest.approx(0.9 ** (2.0 * (model.n_states - 1)))
 
 
+def test_advise_plans_a_found_route_back_and_counts_only_real_transitions() -> None:
+    """Advise+ps: a walk that finds a shorter route to the goal makes it the greedy choice at
+    the start within the walk (one-step Advise keeps the long route), and its posterior
+    counts (``lam``, ``alpha``) are those of the real transitions alone."""
+    from algos.peers import AdviseLearner
+
+    n = 5  # 0 -> goal 4 directly (40 time units) or along 0 -> 1 -> 2 -> 3 -> 4 (2 each)
+    mask = np.zeros((n, 2 * n), dtype=bool)
+    mask[0, 4] = mask[0, 1] = mask[1, 2] = mask[2, 3] = mask[3, 4] = True
+    durations = np.full(mask.shape, 2.0)
+    durations[0, 4] = 40.0
+    model = make_model(mask, durations, goal=n - 1)
+    learners = []
+    for planning in (0, 50):
+        learner = AdviseLearner(model.mask, BiasTable(model.mask), gamma=0.9, alpha=1.0)
+        learner.enable_planning(planning)
+        for s, a in [(0, 4), (0, 1), (1, 2), (2, 3), (3, 4)]:  # the long route, then the new
+            learner.update(_step(model, s, a))
+        learners.append(learner)
+    plain, planned = learners
+    assert plain.greedy(0) == 4 and planned.greedy(0) == 1
+    # each option has one real return, weighed as much as the prior mean 0: the planned
+    # fixed point halves the successor's discounted value at every step back
+    half = 0.9**2 / 2
+    assert planned.q[0, 1] == pytest.approx(half**4) and plain.q[0, 1] == 0.0
+    assert planned.q[0, 4] == plain.q[0, 4] == pytest.approx(0.9**40 / 2)
+    for counts in ("lam", "alpha"):
+        np.testing.assert_array_equal(getattr(planned.bql, counts), getattr(plain.bql, counts))
+    assert planned.bql.lam[model.mask].sum() == 5 * 2.0  # prior 1 + one real return each
+    assert planned.planner is not None and planned.planner.backups > 0
+    assert planned.updates == plain.updates == 5
+
+
+def test_a_seeded_advise_planning_run_reproduces_its_posterior() -> None:
+    from algos.peers import AdviseLearner
+    from ugrl.evaluation import load_eval_config, run_traced
+
+    config = load_eval_config("configs/eval_peers.yaml")
+    small = config.model_copy(update={"episodes": 20, "command_episodes": 8})
+    records, tables = [], []
+    for _ in range(2):
+        record, learner, _ = run_traced(small, 0, "advise+ps", "helpful", seed=3)
+        assert isinstance(learner, AdviseLearner) and learner.planner is not None
+        assert learner.planner.backups > 0
+        records.append(record["episodes_to_criterion"])
+        bql = learner.bql
+        tables.append(b"".join(t.tobytes() for t in (bql.mean, bql.lam, bql.alpha, bql.beta)))
+    assert tables[0] == tables[1] and records[0] == records[1]
+
+
 def test_the_bias_row_is_kept_derived() -> None:
     mask = np.array([[True, True, False, True], [False, True, True, False]])
     bias = BiasTable(mask)

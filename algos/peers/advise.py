@@ -50,7 +50,8 @@ class AdviseLearner(TabularPeer):
     :param bias: the bias table whose net counts are the feedback ``Delta``.
     :param consistency: ``C`` in (0.5, 1): how often the user is assumed right.
     :param prior: the normal-gamma prior of every option's return.
-    :param alpha: kept for the shared learner signature; BQL's step is its posterior count.
+    :param alpha: kept for the shared learner signature; BQL's step is its posterior count
+        (planning reads :attr:`backup_step` instead).
     """
 
     def __init__(
@@ -81,10 +82,28 @@ class AdviseLearner(TabularPeer):
         return self.bql.log_prob_optimal(state) + self.log_feedback(state)
 
     def update(self, t: Transition) -> float:
-        """One BQL moment update on the task reward; feedback is not a reward (returns 0)."""
+        """One BQL moment update on the task reward, then the planner's sweep (if any);
+        feedback is not a reward (returns 0)."""
+        before = float(self.q[t.state, t.action])
         self.bql.update(t, self.gamma)
         self.updates += 1
+        self.planned(t, (before,))
         return 0.0
+
+    def planned_update(self, t: Transition) -> None:
+        """A planned backup of ``(t.state, t.action)`` over every outcome the planner's model
+        learned of it: the posterior mean moves, the counts do not (a modelled transition is
+        no evidence, :meth:`BayesianQ.planned_update`)."""
+        if self.planner is None:
+            raise RuntimeError("AdviseLearner.planned_update needs enable_planning first")
+        self.bql.planned_update(self.planner.model.outcomes(t.state, t.action), self.gamma)
+
+    @property
+    def backup_step(self) -> float:
+        """1: a planned backup lands on its fixed point, and a real update of an outcome the
+        model knows lands there too (one more count) unless a successor moved since, which the
+        planner already owes the entry; ``alpha`` plays no part in BQL."""
+        return 1.0
 
     def policy(self, state: int, mask: np.ndarray | None = None) -> np.ndarray:
         """``pi(.|s)`` over the options allowed by ``mask``."""

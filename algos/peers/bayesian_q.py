@@ -18,6 +18,9 @@ if one sample with these moments had been seen:
     mu0' = (lam mu0 + M1) / (lam + 1),   lam' = lam + 1,   alpha' = alpha + 1/2,
     beta' = beta + (M2 - M1**2) / 2 + lam (M1 - mu0)**2 / (2 (lam + 1)).
 
+Planned backups (prioritised sweeping, :mod:`algos.planning`) are not samples:
+:meth:`BayesianQ.planned_update` moves ``mu0`` only, see there.
+
 :meth:`BayesianQ.prob_optimal` is ``P_Q(a|s)``: the posterior probability that ``a`` has the
 largest mean return in ``s``, ``P(mu_a > mu_b for all b != a)``. The marginal of each
 ``mu`` is Student t with ``2 alpha`` degrees of freedom; it is approximated by the normal of
@@ -30,6 +33,7 @@ ratios: ``log P_Q(a) = log E_{x ~ N(m_a, v_a)} prod_{b != a} Phi((x - m_b) / sqr
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,7 +77,7 @@ class BayesianQ:
 
     def __init__(self, mask: np.ndarray, prior: NormalGammaPrior | None = None) -> None:
         self.mask = np.asarray(mask, dtype=bool)
-        p = prior or NormalGammaPrior()
+        p = self.prior = prior or NormalGammaPrior()
         self.mean = np.full(self.mask.shape, p.mu0)
         self.lam = np.full(self.mask.shape, p.lam)
         self.alpha = np.full(self.mask.shape, p.alpha)
@@ -94,8 +98,8 @@ class BayesianQ:
         second = (lam + 1.0) / lam * beta / (alpha - 1.0) + mean**2
         return mean, float(second)
 
-    def update(self, t: Transition, gamma: float) -> None:
-        """One moment update of ``(t.state, t.action)`` (module docstring)."""
+    def _sample_moments(self, t: Transition, gamma: float) -> tuple[float, float]:
+        """``M1`` and ``M2`` of the return ``t`` samples (module docstring)."""
         d = gamma**t.duration
         reward = d * t.reward
         m1, m2 = reward, reward**2
@@ -104,6 +108,11 @@ class BayesianQ:
             e1, e2 = self._return_moments(t.next_state, best)
             m1 += d * e1
             m2 += 2.0 * reward * d * e1 + d * d * e2
+        return m1, m2
+
+    def update(self, t: Transition, gamma: float) -> None:
+        """One moment update of ``(t.state, t.action)`` (module docstring)."""
+        m1, m2 = self._sample_moments(t, gamma)
         s, a = t.state, t.action
         lam, mu0 = self.lam[s, a], self.mean[s, a]
         self.mean[s, a] = (lam * mu0 + m1) / (lam + 1.0)
@@ -112,6 +121,26 @@ class BayesianQ:
         )
         self.lam[s, a] = lam + 1.0
         self.alpha[s, a] += 0.5
+        self._log_p.pop(s, None)
+
+    def planned_update(self, outcomes: Sequence[tuple[float, Transition]], gamma: float) -> None:
+        """A planned backup of one ``(state, option)`` over its modelled ``(probability,
+        transition)`` outcomes: the posterior mean re-evaluated, the counts left as they are.
+
+        After ``n = lam - lam_prior`` real returns with moments ``M1_i`` the mean is
+        ``(lam_prior mu_prior + sum_i M1_i) / lam``; re-evaluating each ``M1_i`` at the
+        successors' current means, over the outcome model learned from those same ``n``
+        transitions, gives ``(lam_prior mu_prior + n E[M1]) / lam``: the full backup of
+        prioritised sweeping (Moore & Atkeson 1993) over the evidence already counted. It
+        adds no sample, so ``lam``, ``alpha`` and ``beta`` (Dearden et al. 1998: the
+        confidence the posterior earned from experience) count real transitions only.
+        """
+        first = outcomes[0][1]
+        s, a = first.state, first.action
+        expected = sum(p * self._sample_moments(t, gamma)[0] for p, t in outcomes)
+        lam = self.lam[s, a]
+        prior = self.prior
+        self.mean[s, a] = (prior.lam * prior.mu0 + (lam - prior.lam) * expected) / lam
         self._log_p.pop(s, None)
 
     def log_prob_optimal(self, state: int) -> np.ndarray:
