@@ -10,6 +10,7 @@ in ``docs/deep.md``.
 from __future__ import annotations
 
 import functools
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,6 +98,12 @@ def observation_space(
     )
 
 
+_SHORTEST: weakref.WeakKeyDictionary[OptionModel, dict[float, np.ndarray]] = (
+    weakref.WeakKeyDictionary()
+)
+"""``MapEncoding.shortest`` per option model and ``gamma``."""
+
+
 class MapEncoding:
     """What the encoding needs of one map, computed once: the map tensor, via-point cells and
     the option graph of ``model`` (a navigation option model over the map's via points).
@@ -145,9 +152,22 @@ class MapEncoding:
         self.graph = graph.reshape(max_via, -1)
 
     @functools.cached_property
+    def starts(self) -> list[int]:
+        """Random-start candidates: every via point but the goal where an option applies (as
+        ``ViaPointNavEnv``'s)."""
+        excluded = {*self.model.stranded, self.model.goal}
+        return [s for s in range(self.model.n_states) if s not in excluded]
+
+    @property
     def shortest(self) -> np.ndarray:
-        """Duration of the task-optimal route to ``model.goal`` from every via point."""
-        return shortest_durations(self.model, self.gamma)
+        """Duration of the task-optimal route to ``model.goal`` from every via point (read-only),
+        computed once per option model: the ``n_envs`` copies of an env share their models."""
+        per_gamma = _SHORTEST.setdefault(self.model, {})
+        if self.gamma not in per_gamma:
+            shortest = shortest_durations(self.model, self.gamma)
+            shortest.setflags(write=False)
+            per_gamma[self.gamma] = shortest
+        return per_gamma[self.gamma]
 
     def observe(
         self,
@@ -402,9 +422,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         if "start" in options:
             self.state = model.state_index(options["start"])
         elif self.random_start:
-            excluded = {*model.stranded, model.goal}  # as ViaPointNavEnv: an option must apply
-            starts = [s for s in range(model.n_states) if s not in excluded]
-            self.state = int(self.np_random.choice(starts))
+            self.state = int(self.np_random.choice(self.current.starts))
         else:
             self.state = model.start
         self.start_state = self.state
