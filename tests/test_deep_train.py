@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 import yaml
 
 from algos.deep import CommandDataset
@@ -23,6 +24,7 @@ from ugrl.deep import (
     train,
     train_maps_of,
 )
+from ugrl.deep.build import make_agent, make_vec_env
 
 TINY = {
     "seed": 0,
@@ -54,6 +56,20 @@ def test_unknown_key_is_a_clear_error(tmp_path: Path) -> None:
     path = write_config(tmp_path, agent={"learning_rat": 0.1})
     with pytest.raises(ConfigError, match=r"agent\.learning_rat"):
         load_deep_config(path)
+
+
+def test_the_device_is_configured_and_auto_means_the_gpu_only_where_there_is_one(
+    tmp_path: Path,
+) -> None:
+    config = load_deep_config(write_config(tmp_path))
+    assert config.train.device == "cpu"
+    auto = config.model_copy(update={"train": config.train.model_copy(update={"device": "auto"})})
+    agent = make_agent(auto, make_vec_env(auto, train_maps_of(auto)))
+    assert agent.device.type == ("cuda" if th.cuda.is_available() else "cpu")
+    data = {**TINY, "train": {**TINY["train"], "device": "tpu"}}
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data), encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"train\.device"):
+        load_deep_config(tmp_path / "bad.yaml")
 
 
 def test_train_checkpoint_resume_and_round_trip(tmp_path: Path) -> None:

@@ -101,7 +101,7 @@ def make_agent(
         reward_gradient_steps=a.reward_gradient_steps,
         tensorboard_log=tensorboard_log,
         seed=config.seed,
-        device="cpu",
+        device=config.train.device,
     )
 
 

@@ -178,6 +178,9 @@ class TrainConfig(Section):
     torch_threads: int = Field(
         1, ge=1, description="torch intra-op threads: 1 is fastest for these small networks"
     )
+    device: Literal["cpu", "cuda", "auto"] = Field(
+        "cpu", description="where the networks run (auto: cuda when torch sees a GPU)"
+    )
     out: Path = Path("runs")
     run_name: str | None = Field(
         None, description="run folder train.out/NAME/seed<seed>; default: the config file's stem"
