@@ -389,17 +389,21 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
             self.option_graph,
         )
 
-    def encoded_model(self) -> EncodedModel:
-        """Every state of the (single) map's option model, for
-        :class:`algos.deep.learner.DeepLearner`."""
-        if len(self.maps) != 1:
-            raise ValueError(f"encoded_model needs one map, the env holds {len(self.maps)}")
-        model, saved = self.model, self.state
+    def encoded_model(self, index: int | None = None) -> EncodedModel:
+        """Every state of map ``index``'s option model as observed (``None``: the env's single
+        map), for :class:`algos.deep.learner.DeepLearner` and batched greedy rollouts."""
+        if index is None:
+            if len(self.maps) != 1:
+                raise ValueError(f"encoded_model needs one map, the env holds {len(self.maps)}")
+            index = 0
+        saved = self.map_index, self.state
+        self.map_index = index
+        model = self.model
         observations = []
         for s in range(model.n_states):
             self.state = s
             observations.append(self.encode())
-        self.state = saved
+        self.map_index, self.state = saved
         slots = np.array([self.to_slot_action(a) for a in range(model.n_actions)])
         slot_actions = np.where(model.mask, slots, 0)
         return EncodedModel(observations, slot_actions, model.mask.copy())

@@ -17,6 +17,7 @@ always give the same map. Pictures and per-style descriptions: ``docs/maps.md``.
 
 from __future__ import annotations
 
+import functools
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -743,6 +744,7 @@ def _named(name: str, walls: np.ndarray, start: Cell, goal: Cell, others: list[C
 # ----------------------------------------------------------------------------- public API
 
 
+@functools.lru_cache(maxsize=1024)
 def generate_styled_map(
     style: str,
     rows: int,
@@ -762,7 +764,9 @@ def generate_styled_map(
     The option model is built with ``clearance``, ``option_range`` and ``speed`` (the
     defaults of ``ugrl.config.EnvConfig``); a draw whose goal is not reachable from some via
     point gets midpoints on shortest paths, and if that does not fit it is redrawn from a
-    stream derived from ``(seed, style, attempt)``. Same arguments, same map.
+    stream derived from ``(seed, style, attempt)``. Same arguments, same map: the one map
+    object, memoised (maps are frozen), so a config that lists its maps again (leave one style
+    out, several seeds) does not redraw them.
 
     :raises ValueError: unknown style, a side outside ``[MIN_SIDE, MAX_SIDE]``, ``max_via``
         below ``MIN_VIA + 1``, or a style that cannot fit its route into ``max_via`` points.

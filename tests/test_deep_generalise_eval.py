@@ -23,24 +23,24 @@ HANDMADE = Path(__file__).resolve().parent.parent / "envs" / "maps" / "handmade"
 
 
 class ShuttleAgent:
-    """Greedy stand-in that shuttles between the start and its first applicable target."""
+    """Greedy stand-in that never heads for the goal: in every state the first applicable
+    option to another via point, so its routes come back to a via point (a loop) before the
+    ``max_options`` cap. A function of the observation alone, as a policy is."""
 
     gamma = 0.99
 
     def __init__(self, env: DeepNavEnv) -> None:
-        self.env = env
-        self.home: int | None = None
+        self.slots = env.max_via
 
     def predict(self, obs: dict[str, np.ndarray], deterministic: bool = True) -> tuple[Any, None]:
-        if self.env.options_taken == 0:
-            self.home = self.env.state
-        allowed = [int(a) for a in np.flatnonzero(obs["action_mask"])]
-        slot = self.env.max_via
-        if self.env.state == self.home:
-            away = [a for a in allowed if a % slot != self.env.model.goal]
-            return (away or allowed)[0], None
-        back = [a for a in allowed if a % slot == self.home]
-        return (back or allowed)[0], None
+        masks = np.atleast_2d(obs["action_mask"])
+        goals = np.atleast_3d(obs["slots"]).reshape(len(masks), self.slots, -1)[:, :, 8]
+        actions = []
+        for mask, goal in zip(masks, goals.argmax(axis=1), strict=True):
+            allowed = [int(a) for a in np.flatnonzero(mask)]
+            away = [a for a in allowed if a % self.slots != goal]
+            actions.append((away or allowed or [0])[0])  # the goal: nothing applies
+        return np.array(actions), None
 
 
 def test_a_looping_greedy_route_is_detected_and_counted() -> None:

@@ -125,19 +125,35 @@ class Curve:
         return None if i is None else self.wall[i]
 
 
+def greedy_actions(agent: SMDPDQN, env: DeepNavEnv, index: int) -> np.ndarray:
+    """The greedy (``Q_C``) padded action of every state of map ``index``, one batched
+    forward pass: a navigation observation is a function of the map and the state alone."""
+    observations = env.encoded_model(index).observations
+    batch = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
+    actions, _ = agent.predict(batch, deterministic=True)
+    return np.asarray(actions, dtype=np.int64).reshape(-1)
+
+
 def greedy_route(
-    agent: SMDPDQN, env: DeepNavEnv, index: int, start: int
+    agent: SMDPDQN,
+    env: DeepNavEnv,
+    index: int,
+    start: int,
+    actions: np.ndarray | None = None,
 ) -> tuple[list[tuple[int, int]], dict[str, Any]]:
     """``(state, model option)`` pairs of the greedy (``Q_C``) route from ``start`` on map
-    ``index`` of ``env`` (refused options left out), and the episode's final ``info``."""
+    ``index`` of ``env`` (refused options left out), and the episode's final ``info``;
+    ``actions``: :func:`greedy_actions` of that map, if already computed."""
     model = env.maps[index].model
-    obs, _ = env.reset(options={"map": index, "start": model.state_names[start]})
+    table = greedy_actions(agent, env, index) if actions is None else actions
+    env.reset(options={"map": index, "start": model.state_names[start]})
     steps: list[tuple[int, int]] = []
     done, info = False, dict[str, Any]()
     while not done:
-        action, _ = agent.predict(obs, deterministic=True)
-        state, option = env.state, env.to_model_action(int(action))
-        obs, _, term, trunc, info = env.step(int(action))
+        state = env.state
+        action = int(table[state])
+        option = env.to_model_action(action)
+        _, _, term, trunc, info = env.step(action)
         if option is not None and not info["refused"]:
             steps.append((state, option))
         done = term or trunc
@@ -157,10 +173,11 @@ def deep_outcomes(agent: SMDPDQN, env: DeepNavEnv) -> list[list[StartOutcome]]:
     result = []
     for index, data in enumerate(env.maps):
         per_map = []
+        actions = greedy_actions(agent, env, index)
         for start in range(data.model.n_states):
             if start == data.model.goal or not np.isfinite(data.shortest[start]):
                 continue
-            _, info = greedy_route(agent, env, index, start)
+            _, info = greedy_route(agent, env, index, start, actions)
             per_map.append(
                 StartOutcome(
                     bool(info["is_success"]),
