@@ -28,11 +28,15 @@ Priorities (``planning`` backups per executed option at most, while above ``thre
   backed up (its advice term changed).
 
 Exploration (Moore & Atkeson's "optimism in the face of uncertainty", in the behaviour only):
-while exploring, an applicable option the model has never seen outranks every tried one in
-its state, so the robot tries each option once instead of settling on the first route found;
-the learned tables, and so the greedy policy, hold only what was experienced. A command
+while exploring, an applicable option the model has never seen is assumed to return the
+largest reward (at least 1), and that optimism is carried through the learned model by value
+iteration, so the robot tries the untried options where it is and otherwise heads for the
+nearest one: it finishes exploring the route a user sent it to instead of falling back to
+the route it knew. Once no untried option is reachable, the exploring choice is the learner's
+own. The learned tables, and so the greedy policy, hold only what was experienced. A command
 settles that question where it is given: the user chose the option to take there, so the
-robot does not leave the user's route to try alternatives the user has ruled on.
+robot does not try the alternatives the user has ruled on (it may still pass through on its
+way to an untried option elsewhere).
 
 Planned backups are not experience: the learner's ``updates`` counter (which TAMER's weight
 anneals on) is restored after each sweep, and a modelled transition goes to the learner's
@@ -217,16 +221,75 @@ class PrioritizedSweeping:
         self._busy = False
         self._commanded = np.zeros(n_states, dtype=bool)
         """States where a command was given: no exploration bonus there."""
+        self._optimism = 1.0
+        """The return assumed of an untried option: the largest task reward seen, at least 1
+        (the goal reward of the navigation tasks), so it outranks every discounted return."""
+        self._optimism_stale = True
+        self._frontier = np.zeros(n_states, dtype=bool)
+        """States from which the learned model reaches an untried option."""
+        self._untried = np.zeros((n_states, n_actions), dtype=bool)
+        self._v_opt = np.zeros(n_states)
 
     def explore_scores(self, state: int, candidates: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """``values`` of ``candidates`` in ``state`` for the exploring choice: untried options
-        first (unless a command was given in ``state``)."""
+        """``values`` of ``candidates`` in ``state`` for the exploring choice, unless an untried
+        option is reachable in the learned model: then the optimistic values, so the robot
+        tries the untried options of ``state`` or heads for the nearest one elsewhere. In a
+        commanded state its own untried options are not tried (the user chose there)."""
+        self._refresh_optimism()
+        if not self._frontier[state]:
+            return values
+        optimistic = np.array([self._optimistic_q(state, int(a)) for a in candidates])
         if self._commanded[state]:
-            return values
-        untried = ~self.model.known[state, candidates]
-        if not untried.any():
-            return values
-        return np.where(untried, values.max() + 1.0, values)
+            optimistic = np.where(self.model.known[state, candidates], optimistic, -np.inf)
+        return optimistic
+
+    def _optimistic_q(self, state: int, action: int) -> float:
+        """``Q_opt``: the optimistic return of an untried option, else the model's expected
+        ``gamma ** tau (r + V_opt(s'))``."""
+        if self._untried[state, action]:
+            return self._optimism
+        gamma, v = self.learner.gamma, self._v_opt
+        return sum(
+            p * gamma**t.duration * (t.reward + (0.0 if t.terminated else v[t.next_state]))
+            for p, t in self.model.outcomes(state, action)
+        )
+
+    def _refresh_optimism(self) -> None:
+        """After the model or the commanded states changed: which states can reach an untried
+        option (outside the commanded states), and ``V_opt`` by value iteration on the learned
+        model with every such option returning the optimistic ``_optimism``."""
+        if not self._optimism_stale:
+            return
+        self._optimism_stale = False
+        mask, n_states = self.learner.mask, self.learner.mask.shape[0]
+        self._untried = mask & ~self.model.known & ~self._commanded[:, None]
+        frontier: np.ndarray = np.asarray(self._untried.any(axis=1))
+        successors = [
+            [
+                t.next_state
+                for a in self.model.known_actions(s)
+                for _, t in self.model.outcomes(s, a)
+                if not t.terminated
+            ]
+            for s in range(n_states)
+        ]
+        for _ in range(n_states):  # one hop of reachability per round
+            grown = frontier | np.array([bool(frontier[nxt].any()) for nxt in successors])
+            if np.array_equal(grown, frontier):
+                break
+            frontier = grown
+        self._frontier = frontier
+        self._v_opt = np.zeros(n_states)
+        for _ in range(10 * n_states):  # Gauss-Seidel sweeps to the fixed point
+            change = 0.0
+            for s in range(n_states):
+                options = np.flatnonzero(mask[s])
+                if options.size:
+                    best = max(self._optimistic_q(s, int(a)) for a in options)
+                    change = max(change, abs(best - self._v_opt[s]))
+                    self._v_opt[s] = best
+            if change < 1e-12:
+                break
 
     def _entries(self, state: int, action: int) -> list[float]:
         return [table.item(state, action) for table in self._tables]
@@ -237,13 +300,17 @@ class PrioritizedSweeping:
         if self._busy:
             return
         new_outcome = self.model.observe(t)
+        if new_outcome or t.reward > self._optimism:
+            self._optimism = max(self._optimism, t.reward)
+            self._optimism_stale = True
         s, a = t.state, t.action
         self._owe(s, a, _moved(self._entries(s, a), before), force=new_outcome)
         bias = self.learner.advice_table()  # read each time: it may be attached later
         if bias is not None and (id(bias), bias.revision(s)) != self._seen_revision[s]:
             self._seen_revision[s] = (id(bias), bias.revision(s))
-            if bias.counts[s].any():
+            if bias.counts[s].any() and not self._commanded[s]:
                 self._commanded[s] = True
+                self._optimism_stale = True
             for b in self.model.known_actions(s):
                 self.priority[s, b] = np.inf
         self._propagate(s, a)

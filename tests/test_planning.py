@@ -132,6 +132,22 @@ def test_exploration_tries_untried_options_but_not_where_the_user_commanded() ->
     assert {commanded.act(0) for _ in range(20)} == {0}
 
 
+def test_exploration_heads_for_the_nearest_untried_option_through_the_model() -> None:
+    """Every option of state 0 is tried, and 0 -> 1 -> goal is the best known route; but 2
+    has an untried option, so the exploring choice at 0 goes to 2 (optimism carried through
+    the learned model), tries it there, and is the learner's own once nothing is left."""
+    mask = np.zeros((4, 4), dtype=bool)  # option k drives to state k; 3 is the goal
+    mask[0, [1, 2]] = mask[1, 3] = mask[2, [0, 3]] = True
+    learner = SMDPQLearner(mask, gamma=0.9, alpha=1.0, epsilon=0.0, planning=20)
+    for s, k in ((0, 1), (1, 3), (0, 2), (2, 0)):
+        learner.update(Transition(s, k, float(k == 3), 1.0, k, mask[k], k == 3))
+    assert learner.greedy(0) == 1  # what was experienced
+    assert learner.act(0) == 2 and learner.act(2) == 3  # the way to the untried option
+    learner.update(Transition(2, 3, 1.0, 1.0, 3, mask[3], True))
+    assert {learner.act(0) for _ in range(20)} <= {1, 2}  # a tie: both routes are 2 options
+    assert learner.act(2) == 3
+
+
 def test_planning_zero_is_the_one_step_learner(small_config: RunConfig) -> None:
     setup = build_setup(small_config)
     assert small_config.learner.planning == 0 and setup.learner.planner is None
