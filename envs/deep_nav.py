@@ -103,6 +103,11 @@ _SHORTEST: weakref.WeakKeyDictionary[OptionModel, dict[float, np.ndarray]] = (
 )
 """``MapEncoding.shortest`` per option model and ``gamma``."""
 
+_ENCODINGS: weakref.WeakKeyDictionary[OptionModel, dict[tuple[Any, ...], MapEncoding]] = (
+    weakref.WeakKeyDictionary()
+)
+"""``MapEncoding.of`` per option model and encoding parameters."""
+
 
 class MapEncoding:
     """What the encoding needs of one map, computed once: the map tensor, via-point cells and
@@ -150,6 +155,25 @@ class MapEncoding:
         graph[:n, :n, n_p:] = np.round(np.where(mask, dur, 0.0) * GRID_SCALE).astype(np.uint8)
         # flattened to (max_via, max_via * 4): a 3-d uint8 box would pass for an image in SB3
         self.graph = graph.reshape(max_via, -1)
+
+    @classmethod
+    def of(
+        cls,
+        gmap: GridMap,
+        model: OptionModel,
+        grid_size: int,
+        max_duration: float,
+        gamma: float,
+        max_via: int,
+    ) -> MapEncoding:
+        """The encoding of ``gmap`` with these parameters, made once and shared: the
+        ``n_envs`` copies of an env, and every run of a process on the same maps, read one
+        (an encoding is never written after it is made; :meth:`observe` copies)."""
+        key = (gmap.name, grid_size, max_duration, gamma, max_via)
+        per_model = _ENCODINGS.setdefault(model, {})
+        if key not in per_model:
+            per_model[key] = cls(gmap, model, grid_size, max_duration, gamma, max_via)
+        return per_model[key]
 
     @functools.cached_property
     def starts(self) -> list[int]:
@@ -332,7 +356,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
                     f"than max_via={max_via}; raise max_via"
                 )
             self.maps.append(
-                MapEncoding(gmap, model, grid_size, option_range / speed, gamma, max_via)
+                MapEncoding.of(gmap, model, grid_size, option_range / speed, gamma, max_via)
             )
         self.observation_space = observation_space(  # type: ignore[assignment]
             max_via, grid_size, 2 * max_via, grid_dtype, option_graph
