@@ -157,22 +157,14 @@ class MapEncoding:
         self.graph = graph.reshape(max_via, -1)
 
     @classmethod
-    def of(
-        cls,
-        gmap: GridMap,
-        model: OptionModel,
-        grid_size: int,
-        max_duration: float,
-        gamma: float,
-        max_via: int,
-    ) -> MapEncoding:
-        """The encoding of ``gmap`` with these parameters, made once and shared: the
-        ``n_envs`` copies of an env, and every run of a process on the same maps, read one
-        (an encoding is never written after it is made; :meth:`observe` copies)."""
-        key = (gmap.name, grid_size, max_duration, gamma, max_via)
+    def of(cls, gmap: GridMap, model: OptionModel, **params: Any) -> MapEncoding:
+        """``MapEncoding(gmap, model, **params)``, made once and shared: the ``n_envs``
+        copies of an env, and every run of a process on the same maps, read one (an encoding
+        is never written after it is made; :meth:`observe` copies)."""
+        key = (gmap.name, *sorted(params.items()))
         per_model = _ENCODINGS.setdefault(model, {})
         if key not in per_model:
-            per_model[key] = cls(gmap, model, grid_size, max_duration, gamma, max_via)
+            per_model[key] = cls(gmap, model, **params)
         return per_model[key]
 
     @functools.cached_property
@@ -356,7 +348,14 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
                     f"than max_via={max_via}; raise max_via"
                 )
             self.maps.append(
-                MapEncoding.of(gmap, model, grid_size, option_range / speed, gamma, max_via)
+                MapEncoding.of(
+                    gmap,
+                    model,
+                    grid_size=grid_size,
+                    max_duration=option_range / speed,
+                    gamma=gamma,
+                    max_via=max_via,
+                )
             )
         self.observation_space = observation_space(  # type: ignore[assignment]
             max_via, grid_size, 2 * max_via, grid_dtype, option_graph
