@@ -21,8 +21,8 @@ if one sample with these moments had been seen:
 Planned backups (prioritised sweeping, :mod:`algos.planning`) are not samples:
 :meth:`BayesianQ.planned_update` moves ``mu0`` only, see there.
 
-:meth:`BayesianQ.prob_optimal` is ``P_Q(a|s)``: the posterior probability that ``a`` has the
-largest mean return in ``s``, ``P(mu_a > mu_b for all b != a)``. The marginal of each
+:meth:`BayesianQ.log_prob_optimal` is ``log P_Q(a|s)``, ``P_Q(a|s)`` the posterior probability
+that ``a`` has the largest mean return in ``s``, ``P(mu_a > mu_b, b != a)``. The marginal of each
 ``mu`` is Student t with ``2 alpha`` degrees of freedom; it is approximated by the normal of
 the same mean and variance (``alpha`` grows by 1/2 per update, so after a few dozen updates
 of an option the two agree closely), and the probability is computed deterministically by
