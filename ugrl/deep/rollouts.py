@@ -219,16 +219,21 @@ def evaluate_tabular(
     model = env.model
     if shortest is None:
         shortest = shortest_durations(model, gamma)
+    # the greedy option of every state at once (the first of the best applicable ones)
+    greedy = np.where(model.mask, learner.q_comp, -np.inf).argmax(axis=1).tolist()
+    stuck = (~model.mask.any(axis=1)).tolist()  # no option: the route ends there, failed
+    durations, next_states = model.duration.tolist(), model.next_state.tolist()
     outcomes = []
     for start in range(model.n_states):
         if start == model.goal or not np.isfinite(shortest[start]):
             continue
         state, duration, visited, looped = start, 0.0, {start}, False
         for _ in range(env.max_options):
-            allowed = np.flatnonzero(model.mask[state])
-            action = int(allowed[np.argmax(learner.q_comp[state, allowed])])
-            duration += float(model.duration[state, action])
-            state = int(model.next_state[state, action])
+            if stuck[state]:
+                break
+            action = greedy[state]
+            duration += durations[state][action]
+            state = next_states[state][action]
             if state == model.goal:
                 break
             looped = looped or state in visited
