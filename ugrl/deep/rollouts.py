@@ -220,9 +220,10 @@ def evaluate_tabular(
     if shortest is None:
         shortest = shortest_durations(model, gamma)
     # the greedy option of every state at once (the first of the best applicable ones)
-    greedy = np.where(model.mask, learner.q_comp, -np.inf).argmax(axis=1).tolist()
-    stuck = (~model.mask.any(axis=1)).tolist()  # no option: the route ends there, failed
-    durations, next_states = model.duration.tolist(), model.next_state.tolist()
+    greedy: list[int] = np.where(model.mask, learner.q_comp, -np.inf).argmax(axis=1).tolist()
+    stuck = [not row.any() for row in model.mask]  # no option: the route fails there
+    durations: list[list[float]] = model.duration.tolist()
+    next_states: list[list[int]] = model.next_state.tolist()
     outcomes = []
     for start in range(model.n_states):
         if start == model.goal or not np.isfinite(shortest[start]):
