@@ -80,3 +80,20 @@ def test_option_graph_is_the_whole_option_model() -> None:
         np.testing.assert_array_equal(graph[i, :n, :2] == 255, row.T)
     # the robot's row of the graph is the robot's applicability in the slot features
     np.testing.assert_array_equal(graph[model.start, :, :2] / 255, obs["slots"][:, 10:12])
+
+
+def test_env_copies_share_one_encoding_per_map_and_parameters() -> None:
+    """The ``n_envs`` copies of an env read one encoding per map (read-only shortest
+    durations included); other encoding parameters get their own."""
+    maps = [generate_map(24, seed=0), generate_map(28, seed=1)]
+    first = DeepNavEnv(maps, max_via=10, grid_size=12)
+    second = DeepNavEnv(maps, max_via=10, grid_size=12)
+    other = DeepNavEnv(maps, max_via=10, grid_size=16)
+    assert all(a is b for a, b in zip(first.maps, second.maps, strict=True))
+    assert all(a is not b for a, b in zip(first.maps, other.maps, strict=True))
+    shortest = first.maps[0].shortest
+    assert shortest is second.maps[0].shortest and not shortest.flags.writeable
+    obs, _ = first.reset(seed=0, options={"map": 0})
+    obs["grid"][:] = 0  # a caller may write its observation: the shared encoding is intact
+    again, _ = second.reset(seed=0, options={"map": 0})
+    assert again["grid"].any()

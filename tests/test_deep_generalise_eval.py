@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -12,12 +13,14 @@ import pytest
 import torch as th
 import yaml
 
+from algos.tabular import SMDPQLearner
 from envs.deep_nav import DeepNavEnv
 from envs.maps import generate_map
+from tests.strategies import make_model
 from ugrl.cli import main
 from ugrl.config import ConfigError
 from ugrl.deep import evaluate_deep_agent, load_deep_config, run_dir, train
-from ugrl.deep.rollouts import StartOutcome, has_revisit, summarise
+from ugrl.deep.rollouts import StartOutcome, evaluate_tabular, has_revisit, summarise
 
 HANDMADE = Path(__file__).resolve().parent.parent / "envs" / "maps" / "handmade"
 
@@ -148,3 +151,15 @@ def test_style_of_reads_the_generators_names_only() -> None:
     assert style_of(generate_styled_map("cave_walk", 24, 30, 3)) == "cave_walk"
     assert style_of(generate_map(24, seed=1)) == "rooms"
     assert style_of(load_map(HANDMADE / "spiral.txt")) == "listed"  # named like a style
+
+
+def test_a_tabular_route_into_a_state_without_options_fails_there() -> None:
+    """A corridor 0 -> 1 -> 2 (goal) whose middle via point has no option: the greedy route
+    from 0 stops at 1 and counts as a failed start, not an error."""
+    mask = np.zeros((3, 6), dtype=bool)
+    mask[0, 1] = True  # 0 -> 1; nothing applies at 1
+    model = make_model(mask, np.full((3, 6), 2.0), goal=2)
+    env = SimpleNamespace(model=model, max_options=10, gmap=SimpleNamespace(name="dead end"))
+    learner = SMDPQLearner(mask, 0.99, 1.0, 0.0)
+    stats = evaluate_tabular(learner, env, 0.99, shortest=np.array([4.0, np.inf, 0.0]))  # type: ignore[arg-type]
+    assert stats.success == 0.0 and stats.per_map[0].starts == 1
