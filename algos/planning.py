@@ -279,17 +279,37 @@ class PrioritizedSweeping:
                 break
             frontier = grown
         self._frontier = frontier
-        self._v_opt = np.zeros(n_states)
+        # per state and applicable option: None (untried: the optimism) or its outcomes as
+        # (p * gamma ** tau, r, terminated, s'), the terms of _optimistic_q in its order
+        gamma, optimism = self.learner.gamma, self._optimism
+        rows = [
+            [
+                None
+                if self._untried[s, a]
+                else [
+                    (p * gamma**t.duration, t.reward, t.terminated, t.next_state)
+                    for p, t in self.model.outcomes(s, a)
+                ]
+                for a in np.flatnonzero(mask[s]).tolist()
+            ]
+            for s in range(n_states)
+        ]
+        v: list[float] = [0.0] * n_states
         for _ in range(10 * n_states):  # Gauss-Seidel sweeps to the fixed point
             change = 0.0
-            for s in range(n_states):
-                options = np.flatnonzero(mask[s])
-                if options.size:
-                    best = max(self._optimistic_q(s, int(a)) for a in options)
-                    change = max(change, abs(best - self._v_opt[s]))
-                    self._v_opt[s] = best
+            for s, row in enumerate(rows):
+                if row:
+                    best = max(
+                        optimism
+                        if outcomes is None
+                        else sum(w * (r + (0.0 if end else v[nxt])) for w, r, end, nxt in outcomes)
+                        for outcomes in row
+                    )
+                    change = max(change, abs(best - v[s]))
+                    v[s] = best
             if change < 1e-12:
                 break
+        self._v_opt = np.array(v, dtype=np.float64)
 
     def _entries(self, state: int, action: int) -> list[float]:
         return [table.item(state, action) for table in self._tables]
