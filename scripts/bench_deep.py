@@ -9,7 +9,7 @@ import argparse
 from pathlib import Path
 
 from ugrl.deep.config import load_deep_config
-from ugrl.deep.throughput import measure
+from ugrl.deep.throughput import measure, prior_pass_ms
 from ugrl.experiments.common import write_json
 
 
@@ -18,7 +18,14 @@ def main() -> None:
     parser.add_argument("config", type=Path)
     parser.add_argument("--samples", type=int, default=2000)
     parser.add_argument("--out", type=Path, default=Path("results/bench/deep.json"))
+    parser.add_argument(
+        "--prior", action="store_true", help="time the value-iteration prior's pass only"
+    )
     args = parser.parse_args()
+    if args.prior:
+        ms = prior_pass_ms(load_deep_config(args.config))
+        print(f"value-iteration prior, forward + backward, batch of 128: {ms:.2f} ms")
+        return
     rows = measure(load_deep_config(args.config), args.samples)
     write_json(args.out, {"config": str(args.config), "samples": args.samples, "rows": rows})
     for row in rows:

@@ -71,3 +71,23 @@ def measure(
     for row in rows:
         row["ratio"] = round(row["samples_per_s_cpu"] / base, 2)
     return rows
+
+
+def prior_pass_ms(config: DeepRunConfig, batch: int = 128, repeats: int = 200) -> float:
+    """Median milliseconds of one forward and backward pass of the value-iteration prior
+    (:class:`algos.deep.value_iteration.GraphValueIteration`) on ``batch`` observations of
+    ``config``'s training maps (random starts), one thread."""
+    set_torch_threads(config)
+    env = make_vec_env(with_overrides(config, {"train": {"n_envs": 1}}), train_maps_of(config))
+    agent = make_agent(config, env)
+    prior = agent.q_net.prior
+    if prior is None:
+        raise ValueError("the config's agent has no value-iteration prior (agent.value_iteration)")
+    agent.learn(batch)  # fills the replay buffer with random-start transitions
+    observations = agent.replay_buffer.sample(batch).observations
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        prior(observations).sum().backward()
+        times.append(time.perf_counter() - started)
+    return float(np.median(times) * 1e3)
