@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from ugrl.deep.ablation import run_ablation
-from ugrl.deep.config import load_deep_config
-from ugrl.deep.throughput import SHIPPED, VARIANTS, measure
+from ugrl.deep.config import load_deep_config, with_overrides
+from ugrl.deep.throughput import SHIPPED, VARIANTS, measure, prior_pass_ms
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "deep_nav.yaml"
 
@@ -31,3 +31,13 @@ def test_unknown_variants_are_refused_by_name(tmp_path: Path) -> None:
         measure(config, samples=8, variants=["GPU"])
     with pytest.raises(ValueError, match=r"unknown ablation variant\(s\) \['nope'\]"):
         run_ablation(config, tmp_path, only=["nope"])
+
+
+def test_the_prior_pass_is_timed_where_there_is_a_prior() -> None:
+    config = load_deep_config(CONFIG)
+    with pytest.raises(ValueError, match="no value-iteration prior"):
+        prior_pass_ms(config, batch=8, repeats=1)
+    with_prior = with_overrides(
+        config, {"agent": {"value_iteration": True}, "env": {"option_graph": True}}
+    )
+    assert prior_pass_ms(with_prior, batch=16, repeats=3) > 0
