@@ -243,16 +243,28 @@ class PrioritizedSweeping:
             optimistic = np.where(self.model.known[state, candidates], optimistic, -np.inf)
         return optimistic
 
-    def _optimistic_q(self, state: int, action: int) -> float:
-        """``Q_opt``: the optimistic return of an untried option, else the model's expected
-        ``gamma ** tau (r + V_opt(s'))``."""
+    def _backup_terms(self, state: int, action: int) -> list[tuple[float, float, bool, int]] | None:
+        """``None`` for an untried option (it returns the optimism), else its learned outcomes
+        as ``(p * gamma ** tau, r, terminated, s')``."""
         if self._untried[state, action]:
-            return self._optimism
-        gamma, v = self.learner.gamma, self._v_opt
-        return sum(
-            p * gamma**t.duration * (t.reward + (0.0 if t.terminated else v[t.next_state]))
+            return None
+        gamma = self.learner.gamma
+        return [
+            (p * gamma**t.duration, t.reward, t.terminated, t.next_state)
             for p, t in self.model.outcomes(state, action)
-        )
+        ]
+
+    def _optimistic_value(
+        self, terms: list[tuple[float, float, bool, int]] | None, v: Sequence[float] | np.ndarray
+    ) -> float:
+        """``Q_opt`` of one option from its :meth:`_backup_terms`: the optimism if untried,
+        else the model's expected ``gamma ** tau (r + V_opt(s'))``."""
+        if terms is None:
+            return self._optimism
+        return sum(w * (r + (0.0 if end else v[nxt])) for w, r, end, nxt in terms)
+
+    def _optimistic_q(self, state: int, action: int) -> float:
+        return self._optimistic_value(self._backup_terms(state, action), self._v_opt)
 
     def _refresh_optimism(self) -> None:
         """After the model or the commanded states changed: which states can reach an untried
@@ -279,19 +291,8 @@ class PrioritizedSweeping:
                 break
             frontier = grown
         self._frontier = frontier
-        # per state and applicable option: None (untried: the optimism) or its outcomes as
-        # (p * gamma ** tau, r, terminated, s'), the terms of _optimistic_q in its order
-        gamma, optimism = self.learner.gamma, self._optimism
         rows = [
-            [
-                None
-                if self._untried[s, a]
-                else [
-                    (p * gamma**t.duration, t.reward, t.terminated, t.next_state)
-                    for p, t in self.model.outcomes(s, a)
-                ]
-                for a in np.flatnonzero(mask[s]).tolist()
-            ]
+            [self._backup_terms(s, a) for a in np.flatnonzero(mask[s]).tolist()]
             for s in range(n_states)
         ]
         v: list[float] = [0.0] * n_states
@@ -299,12 +300,7 @@ class PrioritizedSweeping:
             change = 0.0
             for s, row in enumerate(rows):
                 if row:
-                    best = max(
-                        optimism
-                        if outcomes is None
-                        else sum(w * (r + (0.0 if end else v[nxt])) for w, r, end, nxt in outcomes)
-                        for outcomes in row
-                    )
+                    best = max(self._optimistic_value(terms, v) for terms in row)
                     change = max(change, abs(best - v[s]))
                     v[s] = best
             if change < 1e-12:
