@@ -78,8 +78,8 @@ def prior_pass_ms(config: DeepRunConfig, batch: int = 128, repeats: int = 200) -
     (:class:`algos.deep.value_iteration.GraphValueIteration`) on ``batch`` observations of
     ``config``'s training maps (random starts), one thread."""
     set_torch_threads(config)
-    env = make_vec_env(with_overrides(config, {"train": {"n_envs": 1}}), train_maps_of(config))
-    agent = make_agent(config, env)
+    run = with_overrides(config, {"train": {"n_envs": 1}})
+    agent = make_agent(run, make_vec_env(run, train_maps_of(run)))
     prior = agent.q_net.prior
     if prior is None:
         raise ValueError("the config's agent has no value-iteration prior (agent.value_iteration)")
