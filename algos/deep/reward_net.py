@@ -34,10 +34,16 @@ def _keys(obs: Any) -> tuple[str, ...]:
     return OBS_KEYS + tuple(k for k in OPTIONAL_KEYS if k in obs)
 
 
+def _row_keys(batch: Any, keys: tuple[str, ...]) -> list[bytes]:
+    """The dataset's key of every observation of a batch: its values as float32 bytes, so a
+    uint8 grid and the same grid as a float tensor (a replay sample) are the same state."""
+    arrays = [np.ascontiguousarray(np.asarray(batch[k]), dtype=np.float32) for k in keys]
+    return [b"".join(a[i].tobytes() for a in arrays) for i in range(len(arrays[0]))]
+
+
 def _key(obs: Any, keys: tuple[str, ...]) -> bytes:
-    """The dataset's key of one observation: its values as float32 bytes, so a uint8 grid
-    and the same grid as a float tensor (a replay sample) are the same state."""
-    return b"".join(np.ascontiguousarray(obs[k], dtype=np.float32).tobytes() for k in keys)
+    """:func:`_row_keys` of one observation."""
+    return _row_keys({k: np.asarray(obs[k])[None] for k in keys}, keys)[0]
 
 
 def zero_sum(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
@@ -144,13 +150,8 @@ class CommandDataset:
         """The dataset row of each observation of a batch (a replay sample), ``-1`` for an
         observation no command was given in."""
         keys = _keys(obs)
-        # the keys of _key, made for the whole batch at once
-        arrays = [np.ascontiguousarray(obs[k].cpu().numpy(), dtype=np.float32) for k in keys]
-        n = len(obs["action_mask"])
-        return np.array(
-            [self._index.get(b"".join(a[i].tobytes() for a in arrays), -1) for i in range(n)],
-            dtype=np.int64,
-        )
+        batch = {k: obs[k].cpu().numpy() for k in keys}
+        return np.array([self._index.get(key, -1) for key in _row_keys(batch, keys)], np.int64)
 
     def batch(self, device: th.device | str = "cpu") -> dict[str, th.Tensor]:
         """The commanded observations as tensors, each key in its observation dtype."""
