@@ -19,6 +19,9 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=2000)
     parser.add_argument("--out", type=Path, default=Path("results/bench/deep.json"))
     parser.add_argument(
+        "--variants", nargs="+", default=None, help="these rows of VARIANTS only (default: all)"
+    )
+    parser.add_argument(
         "--prior", action="store_true", help="time the value-iteration prior's pass only"
     )
     args = parser.parse_args()
@@ -26,7 +29,7 @@ def main() -> None:
         ms = prior_pass_ms(load_deep_config(args.config))
         print(f"value-iteration prior, forward + backward, batch of 128: {ms:.2f} ms")
         return
-    rows = measure(load_deep_config(args.config), args.samples)
+    rows = measure(load_deep_config(args.config), args.samples, variants=args.variants)
     write_json(args.out, {"config": str(args.config), "samples": args.samples, "rows": rows})
     for row in rows:
         print(f"{row['variant']}: {row['samples_per_s_cpu']} samples/s (x{row['ratio']})")
