@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike
 from algos.bias import BiasTable
 from algos.bounds import masked_max
 from algos.user_reward import TabularUserReward
+from envs.sampling import uniform_choice
 
 if TYPE_CHECKING:  # algos.learner and algos.planning import Transition from here
     from algos.learner import ValueTables
@@ -139,11 +140,11 @@ class MaskedEpsilonGreedy:
         if candidates.size == 0:
             raise ValueError(f"no applicable option in state {state}")
         if explore and self.rng.random() < self.epsilon:
-            return int(self.rng.choice(candidates))
+            return int(uniform_choice(self.rng, candidates))
         values = self.scores(state)[candidates]
         if explore and self.planner is not None:
             values = self.planner.explore_scores(state, candidates, values)
-        return int(self.rng.choice(candidates[values == values.max()]))
+        return int(uniform_choice(self.rng, candidates[values == values.max()]))
 
     def greedy(self, state: int) -> int:
         """The greedy option on :meth:`scores` (ties: lowest index), consuming no randomness."""

@@ -23,6 +23,7 @@ from gymnasium import spaces
 from algos.value_iteration import shortest_durations
 from envs.maps import GridMap
 from envs.navigation import resolve_map
+from envs.sampling import uniform_choice
 from envs.smdp import PRIMITIVES, OptionModel, build_option_model
 
 GRID_CHANNELS: tuple[str, ...] = ("obstacle", "via_point", "robot", "goal", "phase")
@@ -449,7 +450,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         if "start" in options:
             self.state = model.state_index(options["start"])
         elif self.random_start:
-            self.state = int(self.np_random.choice(self.current.starts))
+            self.state = int(uniform_choice(self.np_random, self.current.starts))
         else:
             self.state = model.start
         self.start_state = self.state

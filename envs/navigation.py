@@ -11,6 +11,7 @@ from gymnasium import spaces
 
 from envs.maps import GridMap, bundled_map, load_map
 from envs.rendering import render_ansi, render_rgb
+from envs.sampling import uniform_choice
 from envs.smdp import OptionModel, build_option_model, path_length
 from envs.supervisor import SafetySupervisor
 
@@ -120,7 +121,7 @@ class ViaPointNavEnv(gym.Env[np.int64, np.int64]):
         if options and "start" in options:
             self.state = self.model.state_index(options["start"])
         elif self.random_start and self._starts:
-            self.state = int(self.np_random.choice(self._starts))
+            self.state = uniform_choice(self.np_random, self._starts)
         else:
             self.state = self.model.start
         self.options_taken = 0

@@ -16,6 +16,7 @@ import numpy as np
 
 from envs.command_log import CommandRecord
 from envs.commands import ActionCommand, Command, CommandError, Subgoal
+from envs.sampling import uniform_choice
 from envs.smdp import OptionModel
 
 
@@ -92,7 +93,7 @@ class RandomContradictoryUser:
             return None
         model = decision.model
         options = np.flatnonzero(model.mask[model.state_index(decision.state)])
-        return ActionCommand(model.action_name(int(self.rng.choice(options))))
+        return ActionCommand(model.action_name(int(uniform_choice(self.rng, options))))
 
 
 class ReplayUser:

@@ -40,6 +40,7 @@ from algos.deep.smdp_dqn import SMDPDQN
 from algos.learner import ValueTables
 from algos.tabular import Transition, best_option
 from envs.deep_nav import EncodedModel
+from envs.sampling import uniform_choice
 
 
 class CommandTable(BiasTable):
@@ -135,7 +136,7 @@ class DeepLearner:
         """Epsilon-greedy on :meth:`scores` among ``mask`` (default: applicable)."""
         allowed = self._allowed(state, mask)
         if explore and self.rng.random() < self.epsilon:
-            return int(self.rng.choice(np.flatnonzero(allowed)))
+            return int(uniform_choice(self.rng, np.flatnonzero(allowed)))
         return best_option(self.scores(state), allowed)
 
     def greedy(self, state: int) -> int:

@@ -56,6 +56,7 @@ from algos.peers.advise import log_feedback_policy
 from algos.peers.tamer import TrainingSession
 from algos.tabular import Transition, best_option
 from envs.deep_nav import EncodedModel
+from envs.sampling import uniform_choice
 
 
 class HumanModelNet(UserRewardNet):
@@ -133,7 +134,7 @@ class DeepAdviseLearner(DeepPeer):
         if not explore:
             return best_option(self.scores(state), allowed)
         if self.rng.random() < self.epsilon:
-            return int(self.rng.choice(np.flatnonzero(allowed)))
+            return int(uniform_choice(self.rng, np.flatnonzero(allowed)))
         return int(self.rng.choice(len(allowed), p=self.policy(state, allowed)))
 
 

@@ -33,6 +33,7 @@ from algos.bias import BiasTable
 from algos.peers.base import TabularPeer
 from algos.peers.bayesian_q import BayesianQ, NormalGammaPrior
 from algos.tabular import Transition
+from envs.sampling import uniform_choice
 
 
 def log_feedback_policy(delta: np.ndarray, allowed: np.ndarray, consistency: float) -> np.ndarray:
@@ -120,5 +121,5 @@ class AdviseLearner(TabularPeer):
         if not allowed.any():
             raise ValueError(f"no applicable option in state {state}")
         if self.rng.random() < self.epsilon:
-            return int(self.rng.choice(np.flatnonzero(allowed)))
+            return int(uniform_choice(self.rng, np.flatnonzero(allowed)))
         return int(self.rng.choice(len(allowed), p=self.policy(state, allowed)))

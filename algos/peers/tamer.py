@@ -47,6 +47,7 @@ from algos.bias import BiasTable
 from algos.bounds import masked_max
 from algos.peers.base import TabularPeer
 from algos.tabular import Transition
+from envs.sampling import uniform_choice
 
 Technique = Literal["action_biasing", "control_sharing", "reward_shaping"]
 TECHNIQUES: tuple[str, ...] = get_args(Technique)
@@ -120,7 +121,7 @@ class TrainingSession:
         candidates = candidates[h == h.max()]
         q = self.q_row(state)[candidates]
         candidates = candidates[q == q.max()]
-        return int(self.rng.choice(candidates)) if randomise else int(candidates[0])
+        return int(uniform_choice(self.rng, candidates)) if randomise else int(candidates[0])
 
 
 class TamerRLLearner(TrainingSession, TabularPeer):
