@@ -15,9 +15,11 @@ rounds to is safe.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 #: Longest step (in cells) between two points the supervisor checks along a path. A
@@ -67,6 +69,8 @@ def densify(path: np.ndarray, max_step: float = MAX_CHECK_STEP) -> tuple[np.ndar
 
     Returns the dense points and, for each one, the index of the path vertex that starts
     its segment (the last vertex has its own index), so a failure can be traced back.
+    This is the sampling :meth:`SafetySupervisor.check_path` walks point by point, with the
+    same arithmetic, without building the arrays (tests compare the two).
     """
     pts = np.asarray(path, dtype=np.float64)
     if len(pts) == 1:
@@ -79,6 +83,41 @@ def densify(path: np.ndarray, max_step: float = MAX_CHECK_STEP) -> tuple[np.ndar
     dense = pts[seg_of] + t[:, None] * seg[seg_of]
     dense = np.vstack([dense, pts[-1:]])
     return dense, np.append(seg_of, len(pts) - 1)
+
+
+def _first_unsafe_rows(
+    pts: np.ndarray, safe: np.ndarray, max_step: float
+) -> tuple[int, float, float]:
+    """The first point of ``densify(pts, max_step)`` whose cell is not ``safe``: its segment
+    index and the point, or ``(-1, 0, 0)`` when every point is safe.
+
+    Point ``j`` of a segment split in ``n`` is ``p + (j / n) * (q - p)``, rounded to a cell
+    by ``floor(x + 0.5)``, as in :func:`densify` and :func:`round_cells`.
+    """
+    rows, cols = safe.shape
+    last = len(pts) - 1
+    for i in range(last + 1):
+        r, c = pts[i, 0], pts[i, 1]  # the last vertex is a point as it is (its sign of 0 too)
+        dr = dc = 0.0
+        n = 1
+        if i < last:
+            dr, dc = pts[i + 1, 0] - pts[i, 0], pts[i + 1, 1] - pts[i, 1]
+            n = max(1, math.ceil(math.hypot(dr, dc) / max_step))
+        for j in range(n):
+            if i < last:
+                t = j / n
+                r, c = pts[i, 0] + t * dr, pts[i, 1] + t * dc
+            cr, cc = math.floor(r + 0.5), math.floor(c + 0.5)
+            if not (0 <= cr < rows and 0 <= cc < cols and safe[cr, cc]):
+                return i, r, c
+    return -1, 0.0, 0.0
+
+
+#: Compiled once per machine (``cache=True``): a check costs microseconds, not the ~15 NumPy
+#: calls of building the dense arrays (option models check tens of thousands of paths).
+_first_unsafe: Callable[[np.ndarray, np.ndarray, float], tuple[int, float, float]] = njit(
+    cache=True
+)(_first_unsafe_rows)
 
 
 def _fmt_point(p: np.ndarray) -> str:
@@ -127,10 +166,11 @@ class SafetySupervisor:
 
     def is_safe(self, point: np.ndarray | tuple[float, float]) -> bool:
         """Whether a continuous ``(row, col)`` point is safe (its rounded cell is)."""
-        p = np.asarray(point, dtype=np.float64).reshape(1, 2)
-        if not np.all(np.isfinite(p)):
+        r, c = np.asarray(point, dtype=np.float64).reshape(2)
+        if not (math.isfinite(r) and math.isfinite(c)):
             return False
-        return bool(self._safe_mask(round_cells(p))[0])
+        row, col = math.floor(r + 0.5), math.floor(c + 0.5)  # round_cells, on scalars
+        return 0 <= row < self.shape[0] and 0 <= col < self.shape[1] and bool(self.safe[row, col])
 
     def explain(self, point: np.ndarray | tuple[float, float]) -> str:
         """Why a point is unsafe (collision or clearance), or that it is safe."""
@@ -158,14 +198,12 @@ class SafetySupervisor:
         if not np.all(np.isfinite(pts)):
             bad = int(np.flatnonzero(~np.all(np.isfinite(pts), axis=1))[0])
             return Verdict(False, f"path point {bad} is not finite: {pts[bad].tolist()}", bad)
-        dense, seg_of = densify(pts)
-        ok = self._safe_mask(round_cells(dense))
-        if ok.all():
+        seg, r, c = _first_unsafe(np.ascontiguousarray(pts), self.safe, MAX_CHECK_STEP)
+        if seg < 0:
             return Verdict(
                 True, f"path is collision-free with clearance > {self.clearance!r}", None
             )
-        first = int(np.argmin(ok))
-        return Verdict(False, self.explain(dense[first]), int(seg_of[first]))
+        return Verdict(False, self.explain(np.array([r, c])), int(seg))
 
     def limit_motion(
         self,

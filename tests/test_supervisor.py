@@ -132,6 +132,27 @@ def test_densify_spacing_and_segment_indices() -> None:
     assert set(seg.tolist()) == {0, 1, 2, 3}
 
 
+def test_check_path_walks_the_densify_points() -> None:
+    """The compiled check finds the first unsafe point of ``densify``, at the same place."""
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        sup = SafetySupervisor(rng.random((15, 20)) < 0.08, float(rng.choice([0.0, 1.0])))
+        for k in range(30):
+            if k % 2:  # an 8-connected cell path, as the harmonic controller makes
+                steps = rng.integers(-1, 2, (int(rng.integers(1, 20)), 2))
+                path = (np.cumsum(steps, axis=0) + rng.integers(0, 15, 2)).astype(float)
+            else:
+                path = rng.uniform(-2.0, 22.0, (int(rng.integers(1, 6)), 2))
+            dense, seg_of = densify(path)
+            cells = np.floor(dense + 0.5).astype(int)
+            ok = np.array([sup.is_safe(cell) for cell in cells])
+            v = sup.check_path(path)
+            assert v.ok == ok.all()
+            if not v.ok:
+                first = int(np.argmin(ok))
+                assert (v.index, v.reason) == (seg_of[first], sup.explain(dense[first]))
+
+
 def test_limit_motion_full_command_when_safe() -> None:
     sup = SafetySupervisor(room(), 1.0)
     m = sup.limit_motion((3.0, 3.0), (0.0, 2.0), 4.0)  # direction gets normalised
