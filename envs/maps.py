@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 Cell = tuple[int, int]
@@ -110,29 +111,39 @@ def wall_distance(walls: np.ndarray) -> np.ndarray:
     return np.asarray(ndimage.distance_transform_edt(padded))[1:-1, 1:-1]
 
 
-def bfs_distances(walls: np.ndarray, source: Cell) -> np.ndarray:
-    """4-connected breadth-first distances from ``source`` through free cells (-1: unreachable).
+def _bfs_rows(free: np.ndarray, source: int, width: int, dist: np.ndarray) -> None:
+    """In place: ``dist`` of the flat padded grid ``free`` (4 moves: ``+-1``, ``+-width``)
+    filled by a queue from ``source``; the ``False`` padding keeps every move inside."""
+    queue = np.empty(free.size, dtype=np.int64)
+    queue[0] = source
+    dist[source] = 0
+    head, tail = 0, 1
+    while head < tail:
+        cur = queue[head]
+        head += 1
+        for step in (-width, width, -1, 1):
+            nb = cur + step
+            if free[nb] and dist[nb] < 0:
+                dist[nb] = dist[cur] + 1
+                queue[tail] = nb
+                tail += 1
 
-    The frontier is a flat index array, so each BFS layer costs a few NumPy calls and a
-    1000x1000 map takes a fraction of a second (a Python queue would take many seconds).
-    """
+
+#: Compiled once per machine (``cache=True``): a queue costs one visit per cell, where NumPy
+#: layers cost a few calls per BFS layer (map styles run thousands of BFS per config).
+_bfs: Callable[[np.ndarray, int, int, np.ndarray], None] = njit(cache=True)(_bfs_rows)
+
+
+def bfs_distances(walls: np.ndarray, source: Cell) -> np.ndarray:
+    """4-connected breadth-first distances from ``source`` through free cells (-1: unreachable)."""
     rows, cols = walls.shape
     width = cols + 2
-    free = np.pad(~walls, 1, constant_values=False).ravel()
-    dist = np.full(free.size, -1, dtype=np.int64)
     r, c = source
     if not (0 <= r < rows and 0 <= c < cols) or walls[r, c]:
         raise ValueError(f"BFS source {source} is not a free cell of the {rows}x{cols} grid")
-    frontier = np.array([(r + 1) * width + c + 1])
-    dist[frontier] = 0
-    steps = np.array([-width, width, -1, 1])
-    depth = 0
-    while frontier.size:
-        depth += 1
-        nb = (frontier[:, None] + steps).ravel()
-        nb = np.unique(nb[free[nb] & (dist[nb] < 0)])
-        dist[nb] = depth
-        frontier = nb
+    free = np.pad(~walls, 1, constant_values=False).ravel()
+    dist = np.full(free.size, -1, dtype=np.int64)
+    _bfs(free, (int(r) + 1) * width + int(c) + 1, width, dist)
     return dist.reshape(rows + 2, width)[1:-1, 1:-1]
 
 

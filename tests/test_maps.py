@@ -191,6 +191,27 @@ def test_validate_objects_built_in_code() -> None:
         validate(GridMap("x", np.zeros((0, 0), bool), {}, "a", "b"))
 
 
+def test_bfs_distances_are_layers_of_4_connected_growth() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        walls = rng.random((12, 17)) < 0.3
+        r, c = np.argwhere(~walls)[0]
+        source = (int(r), int(c))
+        want = np.full(walls.shape, -1)
+        reached = np.zeros_like(walls)
+        reached[source] = True
+        depth = 0
+        while True:
+            want[reached & (want < 0)] = depth
+            grown = ndimage.binary_dilation(reached) & ~walls
+            if (grown == reached).all():
+                break
+            reached, depth = grown, depth + 1
+        np.testing.assert_array_equal(bfs_distances(walls, source), want)
+    with pytest.raises(ValueError, match=r"BFS source \(0, 0\) is not a free cell"):
+        bfs_distances(np.ones((3, 3), dtype=bool), (0, 0))
+
+
 # -------------------------------------------------------------------------- bundled maps
 
 
