@@ -37,9 +37,10 @@ from __future__ import annotations
 import math
 import operator
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
+from numba import njit
 from scipy import ndimage, sparse
 from scipy.sparse.linalg import SuperLU, splu
 
@@ -144,27 +145,45 @@ def ascent_successors(log_u: np.ndarray, free: np.ndarray) -> np.ndarray:
     sqrt 2); a diagonal is allowed only when both orthogonal neighbours are free. Cells that
     are not free or have ``log u = -inf`` have no successor, and nothing moves onto them.
     """
-    rows, cols = free.shape
     centre = np.where(free & np.isfinite(log_u), log_u, -np.inf)
-    lp = np.pad(centre, 1, constant_values=-np.inf)
-    fp = np.pad(free, 1, constant_values=False)
-    flat = np.arange(rows * cols, dtype=np.int64).reshape(rows, cols)
-    finite_c = np.isfinite(centre)
-    best_gain = np.full(free.shape, -np.inf)
-    best = np.full(free.shape, -1, dtype=np.int64)
-    for dr, dc in MOVES:
-        ln = lp[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
-        ok = fp[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols] & np.isfinite(ln) & finite_c
-        if dr and dc:
-            ok &= (
-                fp[1 + dr : 1 + dr + rows, 1 : 1 + cols] & fp[1 : 1 + rows, 1 + dc : 1 + dc + cols]
-            )
-        with np.errstate(invalid="ignore"):
-            gain = np.where(ok, (ln - centre) / math.hypot(dr, dc), -np.inf)
-        better = gain > best_gain
-        best_gain[better] = gain[better]
-        best[better] = flat[better] + dr * cols + dc
-    return np.where(best_gain > 0, best, -1).ravel()
+    out = np.empty(free.size, dtype=np.int64)
+    _successors(centre, np.ascontiguousarray(free), _MOVE_STEPS, _MOVE_LENGTHS, out)
+    return out
+
+
+_MOVE_STEPS = np.array(MOVES, dtype=np.int64)
+_MOVE_LENGTHS = np.array([math.hypot(dr, dc) for dr, dc in MOVES])
+
+
+def _successors_rows(
+    centre: np.ndarray, free: np.ndarray, steps: np.ndarray, lengths: np.ndarray, out: np.ndarray
+) -> None:
+    """In place, :func:`ascent_successors` with ``centre`` its ``log u`` (``-inf`` off the
+    free cells): moves tried in ``steps`` order, a later one kept only when strictly better."""
+    rows, cols = centre.shape
+    for r in range(rows):
+        for c in range(cols):
+            here = centre[r, c]
+            best_gain = -np.inf
+            best = -1
+            if np.isfinite(here):
+                for m in range(len(steps)):
+                    dr, dc = steps[m, 0], steps[m, 1]
+                    rr, cc = r + dr, c + dc
+                    if not (0 <= rr < rows and 0 <= cc < cols) or not np.isfinite(centre[rr, cc]):
+                        continue
+                    if dr != 0 and dc != 0 and not (free[rr, c] and free[r, cc]):
+                        continue
+                    gain = (centre[rr, cc] - here) / lengths[m]
+                    if gain > best_gain:
+                        best_gain = gain
+                        best = rr * cols + cc
+            out[r * cols + c] = best if best_gain > 0 else -1
+
+
+#: Compiled once per machine (``cache=True``): one pass over the cells per target, where the
+#: NumPy form takes a dozen whole-grid arrays per move.
+_successors: Callable[..., None] = njit(cache=True)(_successors_rows)
 
 
 def reach_mask(successors: np.ndarray, target: Cell, shape: tuple[int, int]) -> np.ndarray:
@@ -181,6 +200,28 @@ def reach_mask(successors: np.ndarray, target: Cell, shape: tuple[int, int]) -> 
             break
         nxt = jumped
     return (nxt == target[0] * shape[1] + target[1]).reshape(shape)
+
+
+def _ascend_rows(successors: np.ndarray, start: int, goal: int) -> np.ndarray:
+    """Flat cells from ``start`` along ``successors`` up to ``goal``; when the ascent stalls
+    (no successor, or more steps than cells) they end at the last cell reached instead."""
+    cells = np.empty(successors.size + 1, dtype=np.int64)
+    cells[0] = start
+    k = 1
+    cur = start
+    while cur != goal:
+        nxt = successors[cur]
+        if nxt < 0 or k > successors.size:
+            break
+        cells[k] = nxt
+        k += 1
+        cur = nxt
+    return cells[:k].copy()
+
+
+#: Compiled once per machine (``cache=True``): option models follow tens of thousands of
+#: ascents, a Python step per cell each.
+_ascend: Callable[[np.ndarray, int, int], np.ndarray] = njit(cache=True)(_ascend_rows)
 
 
 class HarmonicPlanner:
@@ -324,17 +365,12 @@ class HarmonicPlanner:
             return None
         if not (self.free[s] and self.free[t]) or self.labels[s] != self.labels[t]:
             return None
-        succ = self.successors(t)
         cols = self.shape[1]
-        cur, goal = s[0] * cols + s[1], t[0] * cols + t[1]
-        cells = [cur]
-        while cur != goal:
-            cur = int(succ[cur])
-            if cur < 0 or len(cells) > succ.size:
-                r, c = divmod(cells[-1], cols)
-                raise RuntimeError(f"harmonic ascent to {t} stalled at ({r}, {c})")
-            cells.append(cur)
-        flat = np.asarray(cells, dtype=np.int64)
+        goal = t[0] * cols + t[1]
+        flat = _ascend(self.successors(t), s[0] * cols + s[1], goal)
+        if flat[-1] != goal:
+            r, c = divmod(int(flat[-1]), cols)
+            raise RuntimeError(f"harmonic ascent to {t} stalled at ({r}, {c})")
         return np.stack([flat // cols, flat % cols], axis=1).astype(np.float64)
 
 

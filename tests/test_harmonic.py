@@ -277,6 +277,28 @@ def test_ascent_successors_handle_plateaus_as_stalls() -> None:
     assert np.all(ascent_successors(flat, free) == -1)
 
 
+def test_ascent_successors_take_the_first_steepest_allowed_move() -> None:
+    rng = np.random.default_rng(3)
+    free = rng.random((9, 11)) < 0.8
+    log_u = np.round(rng.normal(size=free.shape), 1)  # ties between moves
+    log_u[rng.random(free.shape) < 0.1] = -np.inf
+    rows, cols = free.shape
+    want = np.full(free.size, -1)
+    for r, c in np.argwhere(free & np.isfinite(log_u)):
+        best = 0.0
+        for dr, dc in harmonic.MOVES:
+            rr, cc = r + dr, c + dc
+            inside = 0 <= rr < rows and 0 <= cc < cols
+            if not inside or not free[rr, cc] or not np.isfinite(log_u[rr, cc]):
+                continue
+            if dr and dc and not (free[rr, c] and free[r, cc]):
+                continue
+            gain = (log_u[rr, cc] - log_u[r, c]) / math.hypot(dr, dc)
+            if gain > best:
+                best, want[r * cols + c] = gain, rr * cols + cc
+    np.testing.assert_array_equal(ascent_successors(log_u, free), want)
+
+
 def test_benchmark_smoke() -> None:
     rows = benchmark_harmonic([50], seed=0, n_targets=1, sor_time_budget=0.5)
     assert [r["method"] for r in rows] == ["direct", "sor"]
