@@ -261,6 +261,11 @@ def _fingerprint(gmap: GridMap) -> str:
     return digest.hexdigest()
 
 
+_RANGE_SLACK = 1e-6
+"""Cells added to ``option_range`` before a target is ruled out by its straight-line distance:
+far above the rounding of a path's length, far below a cell."""
+
+
 def _build(
     gmap: GridMap,
     clearance: float,
@@ -288,20 +293,28 @@ def _build(
     duration = np.zeros((n, 2 * n))
     paths: dict[tuple[int, int], np.ndarray] = {}
     goal = gmap.index_of(gmap.goal)
+    cells = np.array([gmap.via_points[name] for name in names], dtype=np.float64)
+    gap = cells[:, None, :] - cells[None, :, :]
+    # Every path from s to t is at least |t - s| long: no controller is asked for a target
+    # farther than the range (the slack keeps every option whose path length rounds to it).
+    near = np.hypot(gap[..., 0], gap[..., 1]) <= option_range + _RANGE_SLACK
     for s, source in enumerate(names):
         if s == goal:
             continue
         for p, primitive in enumerate(PRIMITIVES):
             for t, target in enumerate(names):
-                if t == s:
+                if t == s or not near[s, t]:
                     continue
                 path = controllers[primitive].plan(gmap.via_points[source], gmap.via_points[target])
-                if path is None or path_length(path) > option_range:
+                if path is None:
+                    continue
+                length = path_length(path)
+                if length > option_range:
                     continue
                 a = p * n + t
                 mask[s, a] = True
                 next_state[s, a] = t
-                duration[s, a] = path_length(path) / speed
+                duration[s, a] = length / speed
                 paths[(s, a)] = path
     return OptionModel(
         state_names=names,
