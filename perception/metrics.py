@@ -32,6 +32,9 @@ import numpy as np
 from perception.basket import BasketDetector, Detection
 from perception.dataset import BasketLabel, Sample, room_map
 
+BEARING_LIMIT_DEG = 2.0
+"""The largest bearing error the detector is held to on clear baskets (docs/perception.md)."""
+
 
 @dataclass(frozen=True)
 class ErrorStats:
@@ -78,6 +81,8 @@ class DetectionReport:
     recall: float = math.nan
     recall_clear: float = math.nan
     bearing_deg: ErrorStats = field(default_factory=lambda: ErrorStats.of([]))
+    bearing_over_limit: int = 0
+    """Clear true positives whose bearing error exceeds ``bearing_limit_deg`` (the goal's max)."""
     distance_depth_m: ErrorStats = field(default_factory=lambda: ErrorStats.of([]))
     distance_depth_rel: ErrorStats = field(default_factory=lambda: ErrorStats.of([]))
     distance_size_m: ErrorStats = field(default_factory=lambda: ErrorStats.of([]))
@@ -130,6 +135,7 @@ def evaluate(
     match_margin_px: float = 2.0,
     use_pitch: bool = True,
     size_detectors: Mapping[tuple[float, ...], BasketDetector] | None = None,
+    bearing_limit_deg: float = BEARING_LIMIT_DEG,
 ) -> DetectionReport:
     """Run the detector on every sample, with and without depth, and score it.
 
@@ -195,6 +201,7 @@ def evaluate(
     rep.recall = rep.tp / rep.n_positive if rep.n_positive else math.nan
     rep.recall_clear = rep.clear_found / rep.n_clear if rep.n_clear else math.nan
     rep.bearing_deg = ErrorStats.of(bearing)
+    rep.bearing_over_limit = sum(abs(e) > bearing_limit_deg for e in bearing)
     rep.distance_depth_m = ErrorStats.of(dd_m)
     rep.distance_depth_rel = ErrorStats.of(dd_rel)
     rep.distance_size_m = ErrorStats.of(ds_m)
@@ -338,7 +345,8 @@ def format_report(rep: DetectionReport, title: str = "") -> str:
         f"tp {rep.tp} fp {rep.fp} (on negatives {rep.fp_on_negatives}) fn {rep.fn} tn {rep.tn}",
         f"precision {rep.precision:.3f}  recall {rep.recall:.3f}  recall(clear) "
         f"{rep.recall_clear:.3f}",
-        f"bearing error: {st(rep.bearing_deg, ' deg')}",
+        f"bearing error: {st(rep.bearing_deg, ' deg')}, max {rep.bearing_deg.max:.3g} deg, "
+        f"{rep.bearing_over_limit} over {BEARING_LIMIT_DEG:g} deg",
         f"distance error (depth): {st(rep.distance_depth_m, ' m')}; relative "
         f"{st(rep.distance_depth_rel, '%', 100.0)}",
         f"distance error (size):  {st(rep.distance_size_m, ' m')}; relative "

@@ -63,15 +63,28 @@ def _git_show(rev: str, path: str) -> str | None:
     raise SystemExit(f"cannot read {path} at {rev}: {out.stderr.strip()}")
 
 
+def _module_at(rev: str, path: str, source: str) -> types.ModuleType:
+    """``source`` (``path`` at ``rev``) imported under another name."""
+    module = types.ModuleType(f"{Path(path).stem}_at_{rev}")
+    module.__file__ = str(ROOT / path)  # bundled files resolve next to today's
+    sys.modules[module.__name__] = module  # pydantic and dataclasses resolve names through it
+    exec(compile(source, f"{rev}:{path}", "exec"), module.__dict__)
+    return module
+
+
 def baseline_module(rev: str) -> types.ModuleType:
-    """``perception/basket.py`` as it was at ``rev``, imported under another name."""
+    """``perception/basket.py`` as it was at ``rev``, imported under another name, with the
+    colour model module of that revision (its table API changed since)."""
     source = _git_show(rev, "perception/basket.py")
     if source is None:
         raise SystemExit(f"perception/basket.py does not exist at {rev}")
-    module = types.ModuleType(f"basket_at_{rev}")
-    sys.modules[module.__name__] = module  # pydantic and dataclasses resolve names through it
-    exec(compile(source, f"{rev}:perception/basket.py", "exec"), module.__dict__)
-    return module
+    colour = _git_show(rev, "perception/colour_model.py")
+    if colour is not None:
+        old = _module_at(rev, "perception/colour_model.py", colour)
+        source = source.replace(
+            "from perception.colour_model import", f"from {old.__name__} import"
+        )
+    return _module_at(rev, "perception/basket.py", source)
 
 
 def baseline_detector(module: types.ModuleType, rev: str, fov_deg: float) -> Any:
