@@ -13,8 +13,6 @@ that a hand-set HSV box loses (the box is still there, ``colour_model="hsv"``, f
 comparison). Then a 3x3 closing, the largest connected component together with the parts
 of the basket an occluder has cut off it (components within a few pixels), and a shape
 check (area scaled to the image, fill ratio, aspect) that rejects specks and odd shapes.
-A table with *weak* cells then grows the chosen blob into the connected pixels of those
-colours (hysteresis), unless they spread well beyond it (a pink floor, not the basket).
 
 Geometry: the bearing is that of the blob's centre seen from above (each pixel weighted
 by the floor area it covers, which undoes the perspective that makes the near part look
@@ -39,13 +37,7 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from perception.colour_model import (
-    DEFAULT_MODEL,
-    STRONG,
-    WEAK,
-    ColourModel,
-    load_colour_model,
-)
+from perception.colour_model import DEFAULT_MODEL, ColourModel, load_colour_model
 
 #: Image area at which ``min_area_px`` applies as given (the head camera's 128x128).
 REFERENCE_AREA_PX = 128 * 128
@@ -60,7 +52,7 @@ FAR_RIM_SHARE = 0.9
 class DetectorConfig(BaseModel):
     """The colour model, the shape checks and the basket's known geometry.
 
-    ``colour_model`` names a bundled table (``basket_colour_v3``) or an ``.npz`` path;
+    ``colour_model`` names a bundled table (``basket_colour_v2``) or an ``.npz`` path;
     ``"hsv"`` uses the hand-set box of ``hue_*``, ``sat_*``, ``val_min`` instead (hue in
     OpenCV units, 0-179 = degrees / 2; saturation and value 0-255), with the 3x3 opening
     of large frames that the box needs against speckle.
@@ -106,12 +98,6 @@ class DetectorConfig(BaseModel):
     )
     merge_min_share: float = Field(
         default=0.05, ge=0.0, le=1.0, description="... if at least this share of its area"
-    )
-    grow_limit: float = Field(
-        default=1.0,
-        ge=0.0,
-        description="weak pixels join the blob unless their region reaches more than this many "
-        "times the blob's longer side beyond its box (tables with weak cells only)",
     )
     occluded_solidity: float = Field(
         default=0.85,
@@ -210,27 +196,23 @@ class BasketDetector:
         return f"{self._table.name} v{self._table.metadata.get('version', '?')}"
 
     def mask(self, rgb: np.ndarray) -> np.ndarray:
-        """The cleaned ``uint8`` (0/255) mask of (strong) pink pixels, before component
-        selection and growth."""
+        """The cleaned ``uint8`` (0/255) mask of pink pixels, before component selection."""
         out = np.zeros(rgb.shape[:2], dtype=np.uint8)
         found = self._pink_window(rgb)
         if found is not None:
-            levels, x0, y0 = found
-            m = _at_least(levels, STRONG)
+            m, x0, y0 = found
             out[y0 : y0 + m.shape[0], x0 : x0 + m.shape[1]] = m
         return out
 
     def _pink_window(self, rgb: np.ndarray) -> tuple[np.ndarray, int, int] | None:
-        """The cleaned pink levels (``STRONG``, ``WEAK``, 0) of the window that holds every
-        candidate pixel, and the window's top-left corner; ``None`` when no pixel is even a
-        candidate.
+        """The cleaned pink mask of the window that holds every candidate pixel, and the
+        window's top-left corner; ``None`` when no pixel is even a candidate.
 
         Candidates are the pixels inside the colour table's bounding HSV box (one fast
         ``inRange``); the table and the clean-up then run on their bounding window only,
         which in most frames is a small part of the image (and in basket-free frames is
         usually empty). The window has a margin of 2 pixels, so the 3x3 closing sees what
-        it would see in the whole frame. The closing is a grey-level one: flat morphology
-        commutes with thresholds, so it closes the strong and the weak-or-strong masks at once.
+        it would see in the whole frame.
         """
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"expected an HxWx3 uint8 RGB image, got {rgb.shape} {rgb.dtype}")
@@ -247,7 +229,7 @@ class BasketDetector:
         x0, y0 = max(0, x - 2), max(0, y - 2)
         x1, y1 = min(rgb.shape[1], x + w + 2), min(rgb.shape[0], y + h + 2)
         if self._table is not None:
-            m = self._table.levels_hsv(hsv[y0:y1, x0:x1])
+            m = self._table.mask_hsv(hsv[y0:y1, x0:x1])
         else:
             m = cand[y0:y1, x0:x1]
         return cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._kernel), x0, y0
@@ -283,9 +265,7 @@ class BasketDetector:
         found = self._pink_window(rgb)
         if found is None:
             return NOT_FOUND
-        levels, ox, oy = found
-        grows = self._table is not None and self._table.has_weak
-        m = _at_least(levels, STRONG) if grows else levels
+        m, ox, oy = found
         n, labels, stats, cents = cv2.connectedComponentsWithStats(m, connectivity=8)
         if n <= 1:
             return NOT_FOUND
@@ -311,26 +291,13 @@ class BasketDetector:
             return NOT_FOUND
         weights = part[:, 4].astype(np.float64)
         cx, cy = (weights @ cents[members]) / weights.sum()
-        grown = (
-            self._grow(levels, np.isin(labels, members), (x - ox, y - oy, w, h)) if grows else None
-        )
-        if grown is not None:  # measured over the grown blob from here on
-            rows, cols = np.nonzero(grown)
-            x, y = ox + int(cols.min()), oy + int(rows.min())
-            w, h = ox + int(cols.max()) + 1 - x, oy + int(rows.max()) + 1 - y
-            area, fill = int(rows.size), rows.size / float(w * h)
-            cx, cy = ox + float(cols.mean()), oy + float(rows.mean())
-            border = x <= 0 or y <= 0 or x + w >= w_img or y + h >= h_img
 
         # the blob's own pixels, in a window around it (cheaper than the whole frame)
         # (the candidate window already lies inside the image: clip to it)
         x0, y0 = max(ox, x - 2), max(oy, y - 2)
         x1, y1 = min(ox + m.shape[1], x + w + 2), min(oy + m.shape[0], y + h + 2)
-        if grown is not None:
-            window = grown[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
-        else:
-            lab = labels[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
-            window = lab == members[0] if len(members) == 1 else np.isin(lab, members)
+        lab = labels[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
+        window = lab == members[0] if len(members) == 1 else np.isin(lab, members)
         occluded = len(members) > 1 or self._solidity(window) < c.occluded_solidity
 
         f = (h_img / 2.0) / math.tan(math.radians(c.fov_deg) / 2.0)
@@ -383,33 +350,6 @@ class BasketDetector:
             area=area,
             position=position,
         )
-
-    def _grow(
-        self, levels: np.ndarray, blob: np.ndarray, box: tuple[int, int, int, int]
-    ) -> np.ndarray | None:
-        """The blob (``bool``, window coordinates, box ``(x, y, w, h)``) with the weak pixels
-        connected to it, or ``None`` when none joins.
-
-        A weak region that reaches more than ``grow_limit`` times the blob's longer side beyond
-        its box is left out whole: that is a pink floor or wall the basket stands against, not a
-        glare-lit face of the basket itself.
-        """
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(
-            _at_least(levels, WEAK), connectivity=8
-        )
-        touched = np.unique(labels[blob])
-        touched = touched[touched > 0]
-        x, y, w, h = box
-        reach = self.config.grow_limit * max(w, h)  # a thin blob may be one face of a box
-        sx, sy, sw, sh = (stats[touched, i] for i in range(4))
-        inside = (
-            (sx >= x - reach)
-            & (sy >= y - reach)
-            & (sx + sw <= x + w + reach)
-            & (sy + sh <= y + h + reach)
-        )
-        grown = blob | np.isin(labels, touched[inside])
-        return grown if int(np.count_nonzero(grown)) > int(np.count_nonzero(blob)) else None
 
     def _parts(self, stats: np.ndarray, k: int, side: int) -> np.ndarray:
         """Labels of the largest blob ``k`` and of the pink parts an occluder cut off it."""
@@ -482,11 +422,6 @@ class BasketDetector:
         c = self.config
         e = elevation(pitch, dv)
         return f * size_depth(w_px, area_px, e, c.basket_width_m, c.basket_height_m)
-
-
-def _at_least(levels: np.ndarray, level: int) -> np.ndarray:
-    """``uint8`` 0/255 mask of the pixels at ``level`` or above."""
-    return cv2.threshold(levels, level - 1, 255, cv2.THRESH_BINARY)[1]
 
 
 #: A plan-view centre needs every blob pixel at least this far below the horizon (in the

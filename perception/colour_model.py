@@ -9,13 +9,6 @@ times its count of other pixels. A look-up table captures any shape of the pink 
 (the curved band from dark pink through saturated pink to near-white under glare) and
 runs as one OpenCV colour conversion plus one back-projection.
 
-A second, looser table (*weak* cells, pink at a lower ``neg_weight``) may come with it: the
-detector grows a blob from the strong cells into connected weak pixels (hysteresis, as in
-Canny's edge detector). Colours that only context can tell apart need it: a glare-lit face
-of a light pink basket clips its red and blue channels and reads as hue 300 deg, exactly
-as the lit face of a magenta box does; next to the basket's own pink it is the basket,
-alone it is not.
-
 The table ships as a small versioned ``.npz`` (``perception/models/``) with the script,
 seed and settings that made it; :func:`load_colour_model` reads it with NumPy only.
 """
@@ -34,29 +27,19 @@ import cv2
 import numpy as np
 
 MODELS_DIR = Path(__file__).resolve().parent / "models"
-DEFAULT_MODEL = "basket_colour_v3"
+DEFAULT_MODEL = "basket_colour_v2"
 FORMAT = "ugrl-basket-colour-lut"
-STRONG = 255
-"""Back-projected level of a strong (pink on its own) cell."""
-WEAK = 128
-"""Back-projected level of a weak (pink next to a strong blob) cell."""
 
 
 @dataclass(frozen=True)
 class ColourModel:
-    """A binary HSV look-up table: ``lut[hue cell, saturation cell, value cell]`` is 1 for pink.
-
-    ``weak`` (same shape, a superset of ``lut``) marks the cells that count as pink only
-    next to strong ones; ``None`` means no such cells (the table alone decides).
-    """
+    """A binary HSV look-up table: ``lut[hue cell, saturation cell, value cell]`` is 1 for pink."""
 
     lut: np.ndarray
     """``hue x saturation x value`` cells, uint8 0 or 1 (OpenCV HSV: hue 0-179)."""
     metadata: dict[str, Any] = field(default_factory=dict)
-    weak: np.ndarray | None = None
-    """Cells pink next to a strong blob, uint8 0 or 1, every strong cell among them."""
     lower: np.ndarray = field(init=False, repr=False, compare=False)
-    """Low corner of the bounding HSV box of the pink (strong or weak) cells (``cv2.inRange``)."""
+    """Low corner of the bounding HSV box of the pink cells (``cv2.inRange``)."""
     upper: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -66,22 +49,15 @@ class ColourModel:
                 "the colour table must be (hue bins dividing 180, saturation and value bins "
                 f"dividing 256), got {lut.shape}"
             )
-        weak = lut > 0 if self.weak is None else self.weak > 0
-        if weak.shape != lut.shape or (lut.astype(bool) & ~weak).any():
-            raise ValueError(
-                f"the weak colour table must have the table's shape {lut.shape} and hold every "
-                f"strong cell, got shape {weak.shape}"
-            )
         # OpenCV's back-projection wants float32 and writes hist * scale (saturated) per
-        # pixel: STRONG for strong cells, WEAK for weak ones. The Mat must be 3-D (a plain
-        # 3-D array would be read as 2-D with channels)
-        levels = np.where(lut > 0, STRONG, np.where(weak, WEAK, 0)).astype(np.float32)
-        object.__setattr__(self, "_hist", cv2.Mat(levels, wrap_channels=False))
+        # pixel; the Mat must be 3-D (a plain 3-D array would be read as 2-D with channels)
+        hist = cv2.Mat((lut > 0).astype(np.float32) * 255.0, wrap_channels=False)
+        object.__setattr__(self, "_hist", hist)
         # the bounding HSV box of the pink cells: a cheap first test of every pixel
         lower, upper = np.zeros(3, np.uint8), np.array([179, 255, 255], np.uint8)
         for axis, top in enumerate((180, 256, 256)):
             others = tuple(i for i in range(3) if i != axis)
-            cells = np.flatnonzero(weak.any(axis=others))
+            cells = np.flatnonzero(lut.any(axis=others))
             if not cells.size:
                 lower[:] = 255  # an empty table: nothing is a candidate
                 break
@@ -100,19 +76,12 @@ class ColourModel:
     def name(self) -> str:
         return str(self.metadata.get("name", "unnamed"))
 
-    @property
-    def has_weak(self) -> bool:
-        """Whether some cells are weak only (the detector then grows blobs into them)."""
-        return self.weak is not None and bool((self.weak > self.lut).any())
-
     def mask(self, rgb: np.ndarray) -> np.ndarray:
-        """``uint8`` 0/255 mask of the pixels whose colour the (strong) table calls pink."""
-        levels = self.levels_hsv(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV))
-        return np.where(levels == STRONG, np.uint8(255), np.uint8(0))
+        """``uint8`` 0/255 mask of the pixels whose colour the table calls pink."""
+        return self.mask_hsv(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV))
 
-    def levels_hsv(self, hsv: np.ndarray) -> np.ndarray:
-        """Each pixel's cell of an image in OpenCV's HSV (hue 0-179): ``STRONG``, ``WEAK``
-        or 0, as ``uint8``."""
+    def mask_hsv(self, hsv: np.ndarray) -> np.ndarray:
+        """:meth:`mask` of an image already in OpenCV's HSV (hue 0-179)."""
         hist = object.__getattribute__(self, "_hist")
         hsv = np.ascontiguousarray(hsv)
         return cv2.calcBackProject([hsv], [0, 1, 2], hist, [0, 180, 0, 256, 0, 256], 1.0)
@@ -123,10 +92,8 @@ class ColourModel:
         out.parent.mkdir(parents=True, exist_ok=True)
         buf = io.BytesIO()
         meta = json.dumps({"format": FORMAT, **self.metadata}, indent=1, sort_keys=True)
-        arrays = {"lut": np.packbits(self.lut.astype(bool))}
-        if self.weak is not None:
-            arrays["weak"] = np.packbits(self.weak.astype(bool))
-        np.savez_compressed(buf, bins=np.array(self.bins), meta=meta, **arrays)
+        packed = np.packbits(self.lut.astype(bool))
+        np.savez_compressed(buf, lut=packed, bins=np.array(self.bins), meta=meta)
         tmp = out.with_name(f".{out.name}.tmp")
         tmp.write_bytes(buf.getvalue())
         os.replace(tmp, out)
@@ -134,7 +101,7 @@ class ColourModel:
 
 
 def resolve_model_path(name_or_path: str | os.PathLike[str]) -> Path:
-    """A bundled model's name (``basket_colour_v3``) or a path to an ``.npz`` file."""
+    """A bundled model's name (``basket_colour_v2``) or a path to an ``.npz`` file."""
     text = os.fspath(name_or_path)
     path = Path(text)
     if path.suffix != ".npz" and os.sep not in text and "/" not in text:
@@ -151,18 +118,13 @@ def load_colour_model(name_or_path: str | os.PathLike[str] = DEFAULT_MODEL) -> C
     try:
         with np.load(path, allow_pickle=False) as data:
             bins = tuple(int(b) for b in data["bins"])
-            cells = int(np.prod(bins))
-            tables = {
-                key: np.unpackbits(data[key])[:cells].reshape(bins)
-                for key in ("lut", "weak")
-                if key in data.files
-            }
+            flat = np.unpackbits(data["lut"])[: int(np.prod(bins))]
             meta = json.loads(str(data["meta"]))
-        if meta.get("format") != FORMAT:
-            raise ValueError(f"format {meta.get('format')!r}, not {FORMAT!r}")
-        return ColourModel(tables["lut"], meta, tables.get("weak"))
     except (KeyError, ValueError, OSError) as err:
         raise ValueError(f"{path} is not a basket colour model: {err}") from err
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path} is not a basket colour model (format {meta.get('format')!r})")
+    return ColourModel(flat.reshape(bins).astype(np.uint8), meta)
 
 
 def colour_index(rgb: np.ndarray, bins: tuple[int, int, int]) -> np.ndarray:

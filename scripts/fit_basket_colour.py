@@ -6,14 +6,10 @@ the report's test sets (seeds 6000-6001 and 7000-7001, ``scripts/make_basket_dat
 --hard``). A small grid of settings is scored on the validation frames by the frame-level
 errors (false positives plus misses), then pixel F1; the best is saved. ``--camera-share``
 puts that share of the fitting and validation frames through a cheap-camera model
-(``perception.dataset.camera_model``) first. ``--weak-weights`` adds a second stage: weak
-cells for the detector's hysteresis (:func:`choose_weak`), kept only if they beat the strong
-table alone on the validation frames.
+(``perception.dataset.camera_model``) first.
 
-Examples (about five and ten minutes on one core; each artifact's metadata holds its command):
+Example (about five minutes on one core):
 ``python scripts/fit_basket_colour.py --version 2 --out perception/models/basket_colour_v2.npz``
-``python scripts/fit_basket_colour.py --version 3 --weak-weights 0.3 0.1 0.05
---out perception/models/basket_colour_v3.npz``
 """
 
 from __future__ import annotations
@@ -21,10 +17,9 @@ from __future__ import annotations
 import argparse
 import itertools
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -75,69 +70,6 @@ def camera_frames(
         yield f
 
 
-def pixel_f1(mask: Callable[[np.ndarray], np.ndarray], frames: Sequence[LabelledFrame]) -> float:
-    """Pixel F1 of a mask function (non-zero = pink) against the frames' basket masks."""
-    tp = fp = fn = 0
-    for f in frames:
-        m = mask(f.rgb) > 0
-        tp += int((m & f.mask).sum())
-        fp += int((m & ~f.mask).sum())
-        fn += int((~m & f.mask).sum())
-    return 2.0 * tp / max(1, 2 * tp + fp + fn)
-
-
-WEAK_SIGMAS = (1.0, 2.0)
-"""Smoothing of the weak cells: wider than the strong table's, so sparsely seen colours of
-the basket (a clipped glare face, hue 300 deg at full value) get in."""
-WEAK_MIN_COUNT = 0.05
-"""Smoothed basket evidence a weak cell needs: a twentieth of the strong table's."""
-
-
-def choose_weak(
-    pos: np.ndarray,
-    neg: np.ndarray,
-    table: np.ndarray,
-    weights: Sequence[float],
-    val: Sequence[Sample],
-) -> tuple[np.ndarray | None, dict[str, Any]]:
-    """The weak cells (pink at a lower ``neg_weight``, see :data:`WEAK_SIGMAS`) that the
-    detector's hysteresis scores best with, or ``None`` when none beats the strong table.
-
-    Scored on the validation frames by the frame errors plus the clear baskets whose bearing
-    error is over the limit (a blob grown to the whole basket centres it), then the mean box
-    IoU; the strong table alone is the first candidate, so weak cells are kept only when
-    they do strictly better.
-    """
-    best: tuple[tuple[int, float], np.ndarray | None, dict[str, Any]] | None = None
-    grid = [(None, None), *itertools.product(weights, WEAK_SIGMAS)] if weights else []
-    for weight, sigma in grid:
-        weak = None
-        if weight is not None and sigma is not None:
-            weak = table | fit_table(
-                pos, neg, neg_weight=weight, sigma=sigma, min_count=WEAK_MIN_COUNT
-            )
-        detector = BasketDetector(DetectorConfig(), ColourModel(table, {"name": "candidate"}, weak))
-        rep = evaluate(detector, val)
-        score = (-(rep.fp + rep.fn + rep.bearing_over_limit), rep.iou.mean)
-        print(
-            f"weak neg_weight {weight} sigma {sigma}: frames precision {rep.precision:.3f} "
-            f"recall {rep.recall:.3f}, bearing max {rep.bearing_deg.max:.2f} deg "
-            f"({rep.bearing_over_limit} over the limit), box IoU mean {rep.iou.mean:.4f}"
-        )
-        if best is None or score > best[0]:
-            found = {
-                "weak_neg_weight": weight,
-                "weak_sigma": sigma,
-                "weak_min_count": WEAK_MIN_COUNT,
-                "weak_val_precision": rep.precision,
-                "weak_val_recall": rep.recall,
-                "weak_val_bearing_max_deg": rep.bearing_deg.max,
-                "weak_val_iou_mean": rep.iou.mean,
-            }
-            best = (score, weak, found)
-    return (None, {}) if best is None else (best[1], best[2])
-
-
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("perception/models/basket_colour_v2.npz"))
@@ -153,14 +85,6 @@ def main(argv: list[str] | None = None) -> None:
         type=float,
         default=0.0,
         help="share of frames through a camera model (0.5 was tried: see docs/perception.md)",
-    )
-    ap.add_argument(
-        "--weak-weights",
-        type=float,
-        nargs="*",
-        default=[],
-        help="neg_weight values tried for the weak cells (none: no weak cells, as in v2; "
-        "v3: 0.3 0.1 0.05)",
     )
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
@@ -187,13 +111,19 @@ def main(argv: list[str] | None = None) -> None:
         f"{n_fit} fitting frames ({int(pos.sum())} basket pixels), {len(val)} validation "
         f"frames, {time.perf_counter() - t0:.0f} s"
     )
-    best: tuple[tuple[int, float], dict[str, Any], np.ndarray] | None = None
+    best: tuple[tuple[int, float], dict[str, float], np.ndarray] | None = None
     for neg_weight, sigma in itertools.product((1.0, 2.0, 3.0, 5.0, 10.0), (0.7, 1.0, 1.5, 2.0)):
         settings = {"neg_weight": neg_weight, "sigma": sigma, "min_count": 1.0}
         table = fit_table(pos, neg, **settings)
         model = ColourModel(table, {"name": "candidate"})
         rep = evaluate(BasketDetector(DetectorConfig(), model), val)
-        px_f1 = pixel_f1(model.mask, val_frames)
+        tp = fp = fn = 0
+        for f in val_frames:
+            m = model.mask(f.rgb) > 0
+            tp += int((m & f.mask).sum())
+            fp += int((m & ~f.mask).sum())
+            fn += int((~m & f.mask).sum())
+        px_f1 = 2.0 * tp / max(1, 2 * tp + fp + fn)
         score = (-(rep.fp + rep.fn), px_f1)
         print(
             f"neg_weight {neg_weight:<4} sigma {sigma:<3}: frames precision {rep.precision:.3f} "
@@ -204,11 +134,6 @@ def main(argv: list[str] | None = None) -> None:
             best = (score, {**chosen, "val_pixel_f1": px_f1}, table)
     assert best is not None
     _, chosen, table = best
-    weak, weak_chosen = choose_weak(pos, neg, table, args.weak_weights, val)
-    chosen.update(weak_chosen)
-    weak_flag = (
-        " --weak-weights " + " ".join(map(str, args.weak_weights)) if args.weak_weights else ""
-    )
     meta = {
         "name": args.out.stem.rsplit("_v", 1)[0],
         "version": args.version,
@@ -217,7 +142,7 @@ def main(argv: list[str] | None = None) -> None:
         "script": "scripts/fit_basket_colour.py",
         "command": f"python scripts/fit_basket_colour.py --frames {args.frames} "
         f"--val-frames {args.val_frames} --seed {args.seed} --bins {' '.join(map(str, bins))} "
-        f"--version {args.version} --camera-share {args.camera_share}{weak_flag} --out {args.out}",
+        f"--version {args.version} --camera-share {args.camera_share} --out {args.out}",
         "seed": args.seed,
         "camera_share": args.camera_share,
         "fitting_frames": n_fit,
@@ -227,7 +152,7 @@ def main(argv: list[str] | None = None) -> None:
         "created": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         **chosen,
     }
-    path = ColourModel(table, meta, weak).save(args.out)
+    path = ColourModel(table, meta).save(args.out)
     print(f"chose {chosen}; wrote {path} ({path.stat().st_size} bytes)")
 
 

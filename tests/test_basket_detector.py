@@ -21,7 +21,6 @@ from perception.calibrate import calibrate_size
 from perception.colour_model import (
     DEFAULT_MODEL,
     ColourModel,
-    colour_index,
     load_colour_model,
     resolve_model_path,
 )
@@ -260,11 +259,10 @@ def test_colour_model_artifact_is_small_versioned_and_offline() -> None:
     assert path.is_file() and path.stat().st_size < 64_000
     model = load_colour_model()
     meta = model.metadata
-    assert meta["version"] == 3 and meta["script"] == "scripts/fit_basket_colour.py"
+    assert meta["version"] == 2 and meta["script"] == "scripts/fit_basket_colour.py"
     assert isinstance(meta["seed"], int) and meta["seed"] < 5000  # disjoint from the test set
     assert (ROOT / meta["script"]).is_file()
     assert model.bins == (90, 32, 32) and set(np.unique(model.lut)) <= {0, 1}
-    assert model.has_weak and meta["weak_neg_weight"] < meta["neg_weight"]
 
 
 def _pixel(model: ColourModel, rgb: tuple[float, float, float]) -> bool:
@@ -282,56 +280,6 @@ def test_colour_model_pinks_in_any_light_and_not_the_hard_negatives(k: float) ->
         assert not _pixel(model, rgb), (name, k)  # type: ignore[arg-type]
     for grey in (0.2, 0.5, 0.8, 1.0):
         assert not _pixel(model, (grey, grey, grey))
-
-
-GLARE = (255, 150, 255)  # a light pink's lit face with red and blue clipped: hue 300 deg
-STRONG_ONLY = "basket_colour_v2"  # the table before weak cells
-
-
-def _with_weak(*colours: tuple[int, int, int]) -> ColourModel:
-    """The previous bundled table (no weak cells) plus weak cells holding ``colours``."""
-    model = load_colour_model(STRONG_ONLY)
-    weak = model.lut.copy()
-    for rgb in colours:
-        weak.ravel()[colour_index(np.array([[rgb]], dtype=np.uint8), model.bins).ravel()] = 1
-    return ColourModel(model.lut, {"name": "weak-test"}, weak)
-
-
-def test_weak_colours_grow_the_blob_over_a_glare_lit_face() -> None:
-    img = canvas()
-    img[40:60, 40:60] = PINK
-    img[40:60, 60:80] = GLARE  # the basket's other face, washed out
-    plain = BasketDetector(DetectorConfig(colour_model=STRONG_ONLY)).detect(img)
-    grown = BasketDetector(colour_model=_with_weak(GLARE)).detect(img)
-    assert plain.found and plain.bbox == (40, 40, 20, 20)
-    assert grown.found and grown.bbox == (40, 40, 40, 20) and grown.area == 800
-    assert grown.centroid is not None and grown.centroid[0] == pytest.approx(60.0)
-    strong_only = load_colour_model(STRONG_ONLY)
-    assert not _pixel(strong_only, tuple(v / 255 for v in GLARE))  # type: ignore[arg-type]
-
-
-def test_weak_colours_alone_or_spreading_far_are_not_the_basket() -> None:
-    detector = BasketDetector(colour_model=_with_weak(GLARE))
-    alone = canvas()
-    alone[40:60, 60:80] = GLARE
-    assert not detector.detect(alone).found  # no strong pixel: nothing to grow from
-    floor = canvas()
-    floor[60:, :] = GLARE  # a glare-pink floor the basket stands on
-    floor[45:60, 70:85] = PINK
-    det = detector.detect(floor)
-    assert det.found and det.bbox == (70, 45, 15, 15)
-    assert BasketDetector(DetectorConfig(grow_limit=100.0), _with_weak(GLARE)).detect(
-        floor
-    ).bbox == (0, 45, 160, 75)  # without the limit the floor would join
-
-
-def test_weak_table_saves_loads_and_must_hold_the_strong_cells(tmp_path: Path) -> None:
-    model = _with_weak(GLARE)
-    assert model.has_weak and not load_colour_model(STRONG_ONLY).has_weak
-    back = load_colour_model(model.save(tmp_path / "w_v9.npz"))
-    assert back.weak is not None and np.array_equal(back.weak, model.weak) and back.has_weak
-    with pytest.raises(ValueError, match="weak colour table"):
-        ColourModel(model.lut, {}, np.zeros_like(model.lut))
 
 
 def test_colour_model_save_load_and_bad_files(tmp_path: Path) -> None:
@@ -357,7 +305,7 @@ def test_hsv_box_is_still_available() -> None:
     cv2.rectangle(img, (30, 50), (49, 63), PINK, -1)
     det = BasketDetector(DetectorConfig(colour_model="hsv"))
     assert det.colour_model_name == "hsv" and det.detect(img).bbox == (30, 50, 20, 14)
-    assert BasketDetector().colour_model_name.startswith("basket_colour v3")
+    assert BasketDetector().colour_model_name.startswith("basket_colour v2")
 
 
 # -- occlusion-aware geometry ------------------------------------------------------------------
