@@ -23,6 +23,7 @@ retrieval:
   distractors: 2        # red/violet/orange/... objects the detector must ignore
   basket_size: [0.12, 0.12, 0.08]  # outer width, depth, height, m (ugrl calibrate-basket)
   camera_depth: true    # the head camera gives depth; false: range from the basket's size
+  camera_white_balance: [1.0, 1.0, 1.0]  # R, G, B gains of a real camera (ugrl calibrate-basket); renders need none
   max_options: 40
   physical_alpha: 0.2   # learning rate on physical outcomes (a failed pickup lowers, not erases)
   success_seeds: 20

@@ -372,7 +372,9 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
     ``basket_size`` (outer width, depth, height, metres: the scene's basket and the size the
     detector's depth-free distance assumes; measure it with ``ugrl calibrate-basket``),
     ``camera_depth`` (the head camera gives depth, which the detector then uses for range;
-    ``False``: an RGB-only camera, range from the basket's apparent size).
+    ``False``: an RGB-only camera, range from the basket's apparent size),
+    ``camera_white_balance`` (R, G, B gains the detector applies to every frame: a real
+    camera's white balance correction, from ``ugrl calibrate-basket``).
 
     ## Version History
     * v0: initial version.
@@ -400,6 +402,7 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
         sample_outcomes: bool = False,
         basket_size: tuple[float, float, float] = (0.12, 0.12, 0.08),
         camera_depth: bool = True,
+        camera_white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0),
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; known: rgb_array")
@@ -428,7 +431,11 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
         self.basket_size = basket_size
         self.camera_depth = camera_depth
         self.detector = BasketDetector(
-            DetectorConfig(basket_width_m=basket_size[0], basket_height_m=basket_size[2])
+            DetectorConfig(
+                basket_width_m=basket_size[0],
+                basket_height_m=basket_size[2],
+                white_balance=camera_white_balance,
+            )
         )
         self._wall_distance = self.gmap.wall_distance()
         self._path_points = np.concatenate(

@@ -110,6 +110,12 @@ class DetectorConfig(BaseModel):
         ge=0.0,
         description="with depth: a surface this much nearer around the blob flags occluded",
     )
+    white_balance: tuple[float, float, float] = Field(
+        default=(1.0, 1.0, 1.0),
+        description="per-channel (R, G, B) gains applied to every frame first: a camera's white "
+        "balance correction, measured by ugrl calibrate-basket (the table was fitted on "
+        "neutral renders, and a colour cast moves magentas and greys into its pinks)",
+    )
     basket_width_m: float = Field(
         default=0.12, gt=0.0, description="outer width (= depth) of the basket"
     )
@@ -131,6 +137,8 @@ class DetectorConfig(BaseModel):
         lo, hi = self.aspect_range
         if not 0.0 < lo <= hi:
             raise ValueError(f"aspect_range must be 0 < low <= high, got {self.aspect_range}")
+        if not all(math.isfinite(g) and 0.25 <= g <= 4.0 for g in self.white_balance):
+            raise ValueError(f"white_balance gains must be 0.25-4, got {self.white_balance}")
         return self
 
 
@@ -184,6 +192,7 @@ class BasketDetector:
         self._lower = np.array([c.hue_min, c.sat_min, c.val_min], dtype=np.uint8)
         self._upper = np.array([c.hue_max, c.sat_max, 255], dtype=np.uint8)
         self._kernel = np.ones((3, 3), dtype=np.uint8)
+        self._balance = white_balance_table(c.white_balance)
         self._table: ColourModel | None = colour_model
         if colour_model is None and c.colour_model != "hsv":
             self._table = load_colour_model(c.colour_model)
@@ -216,6 +225,8 @@ class BasketDetector:
         """
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"expected an HxWx3 uint8 RGB image, got {rgb.shape} {rgb.dtype}")
+        if self._balance is not None:
+            rgb = cv2.LUT(rgb, self._balance)
         hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
         if self._table is not None:
             cand = cv2.inRange(hsv, self._table.lower, self._table.upper)
@@ -460,6 +471,15 @@ def _plan_centre_du(
     fwd = float(w @ (t * (cp + dv * sp)))
     right = float(w @ (t * du))
     return right / (fwd * cp - sp * float(w.sum()))
+
+
+def white_balance_table(gains: tuple[float, float, float]) -> np.ndarray | None:
+    """The ``256 x 1 x 3`` look-up table (``cv2.LUT``) that scales each channel of a uint8
+    RGB frame by its gain (saturating at 255); ``None`` for unit gains (nothing to do)."""
+    if all(g == 1.0 for g in gains):
+        return None
+    levels = np.arange(256, dtype=np.float64)[:, None] * np.asarray(gains, dtype=np.float64)
+    return np.clip(np.rint(levels), 0, 255).astype(np.uint8).reshape(256, 1, 3)
 
 
 def elevation(pitch: float, dv: float) -> float:

@@ -7,7 +7,11 @@ frame where the basket stands at a known range (measured with a tape, or read fr
 frame) and is seen square-on, its apparent width gives its width and its apparent area,
 less the part of the top face that the downward view adds, gives its height.
 
-``ugrl calibrate-basket IMAGE --distance M`` runs it and prints the config lines to use.
+The same photograph sets the camera's white balance (:func:`estimate_white_balance`): the
+colour table was fitted on neutral renders, and a camera whose channels are off by 10-15 %
+tints a grey room pink and turns magenta boxes into basket colours.
+
+``ugrl calibrate-basket IMAGE --distance M`` runs both and prints the config lines to use.
 """
 
 from __future__ import annotations
@@ -37,6 +41,43 @@ class BasketSize:
         return (base or DetectorConfig()).model_copy(
             update={"basket_width_m": self.width_m, "basket_height_m": self.height_m}
         )
+
+
+#: Saturation (1 - min / max channel) under which a pixel counts as a neutral surface: a grey
+#: wall seen through gains off by 15 % reaches about 0.26; the basket's pinks start near 0.3.
+NEUTRAL_SATURATION = 0.3
+
+
+def estimate_white_balance(
+    rgb: np.ndarray, *, rounds: int = 3, min_share: float = 0.05
+) -> tuple[float, float, float]:
+    """Per-channel ``(R, G, B)`` gains that make the frame's neutral surfaces grey.
+
+    Grey world over the pixels that are nearly grey already (walls, floor, a grey card;
+    clipped and very dark pixels left out), repeated a few ``rounds`` with the neutral test
+    tightened on the corrected colours, so the basket and other coloured things do not
+    count. The gains keep the neutral pixels' mean brightness (their mean is 1).
+
+    :raises ValueError: fewer than ``min_share`` of the pixels look neutral (the photo needs
+        a grey or white surface in view).
+    """
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"expected an HxWx3 uint8 RGB image, got {rgb.shape} {rgb.dtype}")
+    pixels = rgb.reshape(-1, 3).astype(np.float64)
+    usable = (pixels.max(axis=1) < 250) & (pixels.max(axis=1) > 25)
+    gains = np.ones(3)
+    for r in range(max(1, rounds)):
+        seen = pixels * gains
+        saturation = 1.0 - seen.min(axis=1) / np.maximum(seen.max(axis=1), 1e-9)
+        neutral = usable & (saturation < NEUTRAL_SATURATION / (1 + r))
+        if neutral.mean() < min_share:
+            raise ValueError(
+                f"only {neutral.mean():.1%} of the image looks grey or white: the white balance "
+                "needs a neutral surface (a wall, a grey card) in view"
+            )
+        means = pixels[neutral].mean(axis=0)
+        gains = means.mean() / means
+    return (float(gains[0]), float(gains[1]), float(gains[2]))
 
 
 def calibrate_size(
@@ -108,9 +149,15 @@ def calibrate_command(args: argparse.Namespace) -> int:
     depth = _read_depth(Path(args.depth)) if args.depth else None
     if args.distance is None and depth is None:
         raise ValueError("give --distance M (camera to basket centre) or --depth DEPTH.png")
-    config = DetectorConfig(fov_deg=args.fov)
+    rgb = _read_rgb(image)
+    try:
+        balance: tuple[float, float, float] | None = estimate_white_balance(rgb)
+    except ValueError as err:
+        print(f"white balance not measured: {err}")
+        balance = None
+    config = DetectorConfig(fov_deg=args.fov, white_balance=balance or (1.0, 1.0, 1.0))
     size = calibrate_size(
-        _read_rgb(image),
+        rgb,
         args.distance,
         depth=depth,
         camera_pitch=math.radians(args.pitch),
@@ -123,4 +170,6 @@ def calibrate_command(args: argparse.Namespace) -> int:
     )
     print("retrieval config:")
     print(f"  basket_size: [{size.width_m:.3f}, {size.width_m:.3f}, {size.height_m:.3f}]")
+    if balance is not None:
+        print(f"  camera_white_balance: [{balance[0]:.3f}, {balance[1]:.3f}, {balance[2]:.3f}]")
     return 0

@@ -209,12 +209,15 @@ def camera_model(
     blur_sigma: float = 0.6,
     noise: float = 4.0,
     jpeg_quality: int = 75,
+    gains: tuple[float, float, float] | None = None,
 ) -> np.ndarray:
     """``rgb`` as a cheap real camera might give it, which the renderer never does: each
-    channel's gain off by up to ``white_balance``, a gamma drawn in ``gamma``, a 3x3 blur
-    of ``blur_sigma`` pixels (0: none), Gaussian noise of ``noise`` grey levels, JPEG."""
+    channel's gain off by up to ``white_balance`` (or the given ``gains``: one camera's
+    fixed error), a gamma drawn in ``gamma``, a 3x3 blur of ``blur_sigma`` pixels (0: none),
+    Gaussian noise of ``noise`` grey levels, JPEG."""
     img = rgb.astype(np.float32) / 255.0
-    img *= rng.uniform(1.0 - white_balance, 1.0 + white_balance, size=3).astype(np.float32)
+    drawn = rng.uniform(1.0 - white_balance, 1.0 + white_balance, size=3)
+    img *= np.asarray(drawn if gains is None else gains, dtype=np.float32)
     img = np.clip(img, 0.0, 1.0) ** float(rng.uniform(*gamma))
     if blur_sigma > 0.0:
         img = cv2.GaussianBlur(img, (3, 3), blur_sigma)

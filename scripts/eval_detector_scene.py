@@ -11,11 +11,13 @@ pose and distractors per seed, the default light), through the robot's own head 
 * ``approach``: the body 0.25-1.2 m from the basket, turned towards it give or take
   20 deg, the head aimed at it give or take 8 deg (what ``pickup``'s servo sees).
 
-Each frame is scored twice: as rendered (``clean``), and through a model of a cheap real
-camera (``camera``: a white-balance error of up to 15 % per channel, gamma 0.8-1.25, a
-slight blur, sensor noise of 4 grey levels, JPEG at quality 75), which the generator never
-produces. Labels come from PyBullet's segmentation of the same view; the unoccluded share
-from a second render with the distractors moved away. Each case is reported on its own
+Each frame is scored as rendered (``clean``), and through a model of a cheap real camera
+(``camera``: a white-balance error of up to 15 % per channel, gamma 0.8-1.25, a slight blur,
+sensor noise of 4 grey levels, JPEG at quality 75), which the generator never produces; the
+white-balance error drawn per frame, or once per seed (``one camera``), and that camera
+white-balanced from its first frame (``calibrated``). Labels come from PyBullet's
+segmentation of the same view; the unoccluded share from a second render with the
+distractors moved away. Each case is reported on its own
 with its failures listed (frame, visible pixels and share, what the detector returned).
 ``--baseline REV ...`` scores older detectors (as in ``scripts/eval_detector.py``) on the
 very same frames.
@@ -28,7 +30,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +41,8 @@ from eval_detector import baseline_detector, baseline_module  # scripts/, beside
 from envs.retrieval import RetrievalEnv
 from envs.scene import p as pb
 from envs.scene import render_frame, to_camera_frame, world_to_cell
-from perception.basket import BasketDetector
+from perception.basket import BasketDetector, white_balance_table
+from perception.calibrate import estimate_white_balance
 from perception.dataset import PARK, BasketLabel, Sample, camera_model
 from perception.metrics import DetectionReport, evaluate, format_report, matches
 from ugrl.config import load_config
@@ -53,10 +56,24 @@ NECK_ANGLES = (0.0, math.pi / 4.0, -math.pi / 4.0, math.pi / 2.0, -math.pi / 2.0
 
 @dataclass
 class Case:
-    """The frames of one kind of pose, as rendered and through the camera model."""
+    """The frames of one kind of pose, as rendered and through the camera model: with a
+    white-balance error drawn per frame (``camera``), one error per seed (``one_camera``:
+    one robot's camera), and that camera corrected by the gains
+    :func:`perception.calibrate.estimate_white_balance` measured on the seed's first frame
+    (``calibrated``: what ``camera_white_balance`` from ``ugrl calibrate-basket`` does)."""
 
-    clean: list[Sample]
-    camera: list[Sample]
+    clean: list[Sample] = field(default_factory=list)
+    camera: list[Sample] = field(default_factory=list)
+    one_camera: list[Sample] = field(default_factory=list)
+    calibrated: list[Sample] = field(default_factory=list)
+
+    def variants(self) -> dict[str, list[Sample]]:
+        return {
+            "clean": self.clean,
+            "camera": self.camera,
+            "one camera": self.one_camera,
+            "calibrated": self.calibrated,
+        }
 
 
 def _label(env: RetrievalEnv, index: int) -> tuple[np.ndarray, np.ndarray, BasketLabel]:
@@ -116,7 +133,7 @@ def _label(env: RetrievalEnv, index: int) -> tuple[np.ndarray, np.ndarray, Baske
 
 def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[str, Case]:
     """Frames of the task's scene per seed: the search scan and approaches to the basket."""
-    cases = {"search": Case([], []), "approach": Case([], [])}
+    cases = {"search": Case(), "approach": Case()}
     env = make_env(load_config(config_path), physics=True)
     clear = env.gmap.wall_distance()
     try:
@@ -140,6 +157,9 @@ def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[st
                     continue
                 facing = a + math.pi + math.radians(float(rng.uniform(-20.0, 20.0)))
                 poses.append(("approach", xy, facing, 0.0, math.radians(rng.uniform(-8.0, 8.0))))
+            drawn = np.random.default_rng([seed, 2]).uniform(0.85, 1.15, 3)  # this seed's camera
+            gains = (float(drawn[0]), float(drawn[1]), float(drawn[2]))
+            measured: tuple[float, float, float] | None = None
             for kind, xy, yaw, neck, head in poses:
                 robot.place(xy, yaw)
                 if kind == "approach":  # aim the head at the basket, off by the drawn error
@@ -154,6 +174,13 @@ def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[st
                 case.clean.append(Sample(rgb, depth, label))
                 noisy = camera_model(rgb, np.random.default_rng([seed, label.index, 1]))
                 case.camera.append(Sample(noisy, depth, label))
+                mine = camera_model(rgb, np.random.default_rng([seed, label.index, 1]), gains=gains)
+                case.one_camera.append(Sample(mine, depth, label))
+                if measured is None:  # the first frame of the seed calibrates its camera
+                    measured = estimate_white_balance(mine)
+                table = white_balance_table(measured)
+                fixed = mine if table is None else cv2.LUT(mine, table)
+                case.calibrated.append(Sample(fixed, depth, label))
     finally:
         env.close()
     return cases
@@ -204,7 +231,7 @@ def main(argv: list[str] | None = None) -> None:
     detectors["after"] = env_detector
     results: dict[str, Any] = {}
     for kind, case in cases.items():
-        for variant, samples in (("clean", case.clean), ("camera", case.camera)):
+        for variant, samples in case.variants().items():
             name = f"{kind}/{variant}"
             results[name] = {}
             for who, detector in detectors.items():

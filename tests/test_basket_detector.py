@@ -16,8 +16,13 @@ from pydantic import ValidationError
 
 from envs.retrieval import detection_point
 from envs.scene import DISTRACTOR_COLORS, Scene, SceneConfig, render_frame
-from perception.basket import BasketDetector, DetectorConfig, draw_detection
-from perception.calibrate import calibrate_size
+from perception.basket import (
+    BasketDetector,
+    DetectorConfig,
+    draw_detection,
+    white_balance_table,
+)
+from perception.calibrate import calibrate_size, estimate_white_balance
 from perception.colour_model import (
     DEFAULT_MODEL,
     ColourModel,
@@ -481,6 +486,34 @@ def test_bearing_of_a_large_yawed_basket_close_by(basket_yaw: float) -> None:
     assert abs(math.degrees(det.bearing)) < 1.0
 
 
+CAST = (1.15, 0.88, 1.0)  # a camera's channel gains, off by up to 15 %
+
+
+def _cast(img: np.ndarray, gains: tuple[float, float, float] = CAST) -> np.ndarray:
+    return np.clip(np.rint(img * np.asarray(gains)), 0, 255).astype(np.uint8)
+
+
+def test_white_balance_undoes_a_colour_cast() -> None:
+    img = canvas()
+    img[:, 120:] = DISTRACTORS["magenta"]  # a magenta box beside the basket
+    cv2.rectangle(img, (40, 50), (69, 71), PINK, -1)
+    seen = _cast(img)
+    gains = estimate_white_balance(seen)
+    assert np.asarray(gains) * np.asarray(CAST) == pytest.approx(np.full(3, 1.0), abs=0.03)
+    corrected = BasketDetector(DetectorConfig(white_balance=gains)).detect(seen)
+    assert corrected.bbox == BasketDetector().detect(img).bbox == (40, 50, 30, 22)
+    table = white_balance_table(gains)
+    assert table is not None and white_balance_table((1.0, 1.0, 1.0)) is None
+    assert BasketDetector().detect(cv2.LUT(seen, table)) == corrected  # the same correction
+
+
+def test_white_balance_needs_a_neutral_surface_and_sane_gains() -> None:
+    with pytest.raises(ValueError, match="neutral surface"):
+        estimate_white_balance(np.full((32, 32, 3), PINK, dtype=np.uint8))
+    with pytest.raises(ValidationError, match="white_balance"):
+        DetectorConfig(white_balance=(1.0, 0.0, 1.0))
+
+
 def test_calibration_refuses_what_it_cannot_measure() -> None:
     with pytest.raises(ValueError, match="no basket"):
         calibrate_size(canvas(), 1.0)
@@ -499,6 +532,8 @@ def test_cli_calibrate_basket(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert cli_main(["calibrate-basket", str(image), "--distance", f"{rng:.3f}"]) == 0
     out = capsys.readouterr().out
     assert "basket_size: [0.1" in out
+    gains = [float(g) for g in out.split("camera_white_balance: [")[1].split("]")[0].split(",")]
+    assert gains == pytest.approx([1.0, 1.0, 1.0], abs=0.06)  # a render is nearly neutral
     mm = tmp_path / "depth.png"
     cv2.imwrite(str(mm), np.round(depth * 1000).astype(np.uint16))
     assert cli_main(["calibrate-basket", str(image), "--depth", str(mm)]) == 0
@@ -517,9 +552,14 @@ def test_retrieval_config_carries_the_basket_size() -> None:
     with pytest.raises(ValidationError, match="basket_size"):
         RetrievalExperiment(basket_size=(0.12, 0.12, 2.0))
     spec = config.retrieval.model_copy(
-        update={"basket_size": (0.2, 0.2, 0.1), "camera_depth": False}
+        update={
+            "basket_size": (0.2, 0.2, 0.1),
+            "camera_depth": False,
+            "camera_white_balance": (1.1, 1.0, 0.9),
+        }
     )
     env = make_env(config.model_copy(update={"retrieval": spec}), physics=False)
     assert isinstance(env, RetrievalEnv) and not env.camera_depth
     assert env.detector.config.basket_width_m == 0.2
     assert env.detector.config.basket_height_m == 0.1
+    assert env.detector.config.white_balance == (1.1, 1.0, 0.9)

@@ -63,6 +63,11 @@ class RetrievalExperiment(BaseModel):
     camera_depth: bool = Field(
         True, description="the head camera gives depth (else range from the basket's size)"
     )
+    camera_white_balance: tuple[float, float, float] = Field(
+        (1.0, 1.0, 1.0),
+        description="R, G, B gains that correct the camera's white balance before detection "
+        "(ugrl calibrate-basket; the rendered camera needs none)",
+    )
     max_options: int = Field(40, ge=4)
     physical_alpha: float = Field(
         0.2,
@@ -116,6 +121,7 @@ def make_env(config: RunConfig, physics: bool, seed_frames: bool = False) -> Ret
         record_frames=seed_frames,
         basket_size=spec.basket_size,
         camera_depth=spec.camera_depth,
+        camera_white_balance=spec.camera_white_balance,
         sample_outcomes=spec.sample_outcomes,
     )
 
