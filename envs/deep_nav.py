@@ -156,6 +156,8 @@ class MapEncoding:
         graph[:n, :n, n_p:] = np.round(np.where(mask, dur, 0.0) * GRID_SCALE).astype(np.uint8)
         # flattened to (max_via, max_via * 4): a 3-d uint8 box would pass for an image in SB3
         self.graph = graph.reshape(max_via, -1)
+        self.observations: dict[tuple[Any, ...], dict[str, np.ndarray]] = {}
+        """Observations already built (``DeepNavEnv.encode``), by the envs sharing this one."""
 
     @classmethod
     def of(cls, gmap: GridMap, model: OptionModel, **params: Any) -> MapEncoding:
@@ -400,18 +402,28 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         return mask.reshape(-1)
 
     def encode(self) -> dict[str, np.ndarray]:
-        """The observation of the current state (see the class docstring and docs/deep.md)."""
+        """The observation of the current state (see the class docstring and docs/deep.md).
+
+        A pure function of the map, the state and the phase: built once per map
+        (``MapEncoding.observations``, shared by the env copies) and copied on every call,
+        as Gymnasium's API asks (a caller may keep or change what it is given).
+        """
         model, s, n_p = self.model, self.state, len(PRIMITIVES)
-        return self.current.observe(
-            s,
-            model.goal,
-            self.phase,
-            model.mask[s].reshape(n_p, model.n_states),
-            model.duration[s].reshape(n_p, model.n_states),
-            self.action_masks(),
-            self.grid_dtype,
-            self.option_graph,
-        )
+        key = (s, self.phase, self.grid_dtype, self.option_graph)
+        obs = self.current.observations.get(key)
+        if obs is None:
+            obs = self.current.observe(
+                s,
+                model.goal,
+                self.phase,
+                model.mask[s].reshape(n_p, model.n_states),
+                model.duration[s].reshape(n_p, model.n_states),
+                self.action_masks(),
+                self.grid_dtype,
+                self.option_graph,
+            )
+            self.current.observations[key] = obs
+        return {name: array.copy() for name, array in obs.items()}
 
     def encoded_model(self, index: int | None = None) -> EncodedModel:
         """Every state of map ``index``'s option model as observed (``None``: the env's single
