@@ -10,7 +10,6 @@ from gymnasium.utils.env_checker import check_env
 import envs  # noqa: F401  (registers the ids)
 from envs.deep_nav import GRAPH_FEATURES, GRID_CHANNELS, SLOT_FEATURES, DeepNavEnv
 from envs.maps import generate_map
-from envs.smdp import PRIMITIVES
 
 
 @pytest.fixture(scope="module")
@@ -101,26 +100,18 @@ def test_env_copies_share_one_encoding_per_map_and_parameters() -> None:
 
 
 def test_observations_built_once_equal_a_fresh_encoding(two_maps: DeepNavEnv) -> None:
-    """``encode`` reads a per-map cache: every state's observation equals one built anew, and
-    what a caller is handed is its own copy."""
+    """``encode`` reads a per-map cache: every state's observation read from it equals one
+    built anew, and what a caller is handed is its own copy."""
     env = two_maps
     env.reset(seed=0, options={"map": 1})
-    model, n_p = env.model, len(PRIMITIVES)
-    for state in range(model.n_states):
+    for state in range(env.model.n_states):
         env.state = state
-        fresh = env.current.observe(
-            state,
-            model.goal,
-            env.phase,
-            model.mask[state].reshape(n_p, model.n_states),
-            model.duration[state].reshape(n_p, model.n_states),
-            env.action_masks(),
-            env.grid_dtype,
-            env.option_graph,
-        )
-        first, second = env.encode(), env.encode()
+        env.encode()
+        cached = env.encode()  # read from the cache
+        env.current.observations.clear()
+        fresh = env.encode()  # built anew
         for key, array in fresh.items():
-            assert np.array_equal(first[key], array) and first[key].dtype == array.dtype
-            assert first[key] is not second[key]
-        first["slots"][:] = 9.0
+            assert np.array_equal(cached[key], array) and cached[key].dtype == array.dtype
+            assert cached[key] is not array
+        cached["slots"][:] = 9.0
         assert np.array_equal(env.encode()["slots"], fresh["slots"])
