@@ -82,7 +82,7 @@ class DetectionReport:
     recall_clear: float = math.nan
     bearing_deg: ErrorStats = field(default_factory=lambda: ErrorStats.of([]))
     bearing_over_limit: int = 0
-    """Clear true positives whose bearing error exceeds ``bearing_limit_deg`` (the goal's max)."""
+    """Clear true positives whose bearing error exceeds :data:`BEARING_LIMIT_DEG`."""
     distance_depth_m: ErrorStats = field(default_factory=lambda: ErrorStats.of([]))
     distance_depth_rel: ErrorStats = field(default_factory=lambda: ErrorStats.of([]))
     distance_size_m: ErrorStats = field(default_factory=lambda: ErrorStats.of([]))
@@ -135,7 +135,6 @@ def evaluate(
     match_margin_px: float = 2.0,
     use_pitch: bool = True,
     size_detectors: Mapping[tuple[float, ...], BasketDetector] | None = None,
-    bearing_limit_deg: float = BEARING_LIMIT_DEG,
 ) -> DetectionReport:
     """Run the detector on every sample, with and without depth, and score it.
 
@@ -201,7 +200,7 @@ def evaluate(
     rep.recall = rep.tp / rep.n_positive if rep.n_positive else math.nan
     rep.recall_clear = rep.clear_found / rep.n_clear if rep.n_clear else math.nan
     rep.bearing_deg = ErrorStats.of(bearing)
-    rep.bearing_over_limit = sum(abs(e) > bearing_limit_deg for e in bearing)
+    rep.bearing_over_limit = sum(abs(e) > BEARING_LIMIT_DEG for e in bearing)
     rep.distance_depth_m = ErrorStats.of(dd_m)
     rep.distance_depth_rel = ErrorStats.of(dd_rel)
     rep.distance_size_m = ErrorStats.of(ds_m)

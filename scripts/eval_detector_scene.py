@@ -17,8 +17,8 @@ sensor noise of 4 grey levels, JPEG at quality 75), which the generator never pr
 white-balance error drawn per frame, or once per seed (``one camera``), and that camera
 white-balanced from its first frame (``calibrated``). Labels come from PyBullet's
 segmentation of the same view; the unoccluded share from a second render with the
-distractors moved away. Each case is reported on its own
-with its failures listed (frame, visible pixels and share, what the detector returned).
+distractors moved away. Each case is reported on its own with its failures listed (frame,
+visible pixels and share, what the detector returned).
 ``--baseline REV ...`` scores older detectors (as in ``scripts/eval_detector.py``) on the
 very same frames.
 
@@ -159,7 +159,8 @@ def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[st
                 poses.append(("approach", xy, facing, 0.0, math.radians(rng.uniform(-8.0, 8.0))))
             drawn = np.random.default_rng([seed, 2]).uniform(0.85, 1.15, 3)  # this seed's camera
             gains = (float(drawn[0]), float(drawn[1]), float(drawn[2]))
-            measured: tuple[float, float, float] | None = None
+            balance: np.ndarray | None = None  # the LUT calibrated on the seed's first frame
+            calibrated = False
             for kind, xy, yaw, neck, head in poses:
                 robot.place(xy, yaw)
                 if kind == "approach":  # aim the head at the basket, off by the drawn error
@@ -176,10 +177,10 @@ def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[st
                 case.camera.append(Sample(noisy, depth, label))
                 mine = camera_model(rgb, np.random.default_rng([seed, label.index, 1]), gains=gains)
                 case.one_camera.append(Sample(mine, depth, label))
-                if measured is None:  # the first frame of the seed calibrates its camera
-                    measured = estimate_white_balance(mine)
-                table = white_balance_table(measured)
-                fixed = mine if table is None else cv2.LUT(mine, table)
+                if not calibrated:  # the first frame of the seed calibrates its camera
+                    balance = white_balance_table(estimate_white_balance(mine))
+                    calibrated = True
+                fixed = mine if balance is None else cv2.LUT(mine, balance)
                 case.calibrated.append(Sample(fixed, depth, label))
     finally:
         env.close()
