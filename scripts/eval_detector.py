@@ -74,7 +74,7 @@ def _module_at(rev: str, path: str, source: str) -> types.ModuleType:
 
 def baseline_module(rev: str) -> types.ModuleType:
     """``perception/basket.py`` as it was at ``rev``, imported under another name, with the
-    colour model module of that revision (its table API changed since)."""
+    colour model module of that revision (the table's API may differ between revisions)."""
     source = _git_show(rev, "perception/basket.py")
     if source is None:
         raise SystemExit(f"perception/basket.py does not exist at {rev}")
