@@ -10,7 +10,6 @@ in ``docs/deep.md``.
 from __future__ import annotations
 
 import functools
-import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,15 +98,11 @@ def observation_space(
     )
 
 
-_SHORTEST: weakref.WeakKeyDictionary[OptionModel, dict[float, np.ndarray]] = (
-    weakref.WeakKeyDictionary()
-)
-"""``MapEncoding.shortest`` per option model and ``gamma``."""
-
-_ENCODINGS: weakref.WeakKeyDictionary[OptionModel, dict[tuple[Any, ...], MapEncoding]] = (
-    weakref.WeakKeyDictionary()
-)
-"""``MapEncoding.of`` per option model and encoding parameters."""
+_ENCODINGS: dict[tuple[Any, ...], MapEncoding] = {}
+"""``MapEncoding.of`` per option model (by identity: an entry holds its model, so the id
+stays its own) and encoding parameters, oldest dropped first past :data:`_ENCODINGS_SIZE`."""
+_ENCODINGS_SIZE = 1024
+"""As many as ``envs.smdp`` keeps option models: more than any config's maps."""
 
 
 class MapEncoding:
@@ -162,31 +157,28 @@ class MapEncoding:
     @classmethod
     def of(cls, gmap: GridMap, model: OptionModel, **params: Any) -> MapEncoding:
         """``MapEncoding(gmap, model, **params)``, made once and shared: the ``n_envs``
-        copies of an env, and every run of a process on the same maps, read one (an encoding
-        is never written after it is made; :meth:`observe` copies)."""
-        key = (gmap.name, *sorted(params.items()))
-        per_model = _ENCODINGS.setdefault(model, {})
-        if key not in per_model:
-            per_model[key] = cls(gmap, model, **params)
-        return per_model[key]
+        copies of an env, and every run of a process on the same maps, read one (its arrays
+        are never written after it is made; :meth:`observe` copies, and the
+        ``observations`` cache only grows)."""
+        key = (id(model), gmap.name, *sorted(params.items()))
+        if key not in _ENCODINGS:
+            if len(_ENCODINGS) >= _ENCODINGS_SIZE:
+                _ENCODINGS.pop(next(iter(_ENCODINGS)))
+            _ENCODINGS[key] = cls(gmap, model, **params)
+        return _ENCODINGS[key]
 
     @functools.cached_property
     def starts(self) -> list[int]:
-        """Random-start candidates: every via point but the goal where an option applies (as
-        ``ViaPointNavEnv``'s)."""
-        excluded = {*self.model.stranded, self.model.goal}
-        return [s for s in range(self.model.n_states) if s not in excluded]
+        """Random-start candidates (``OptionModel.starts``), once per map."""
+        return self.model.starts
 
-    @property
+    @functools.cached_property
     def shortest(self) -> np.ndarray:
         """Duration of the task-optimal route to ``model.goal`` from every via point (read-only),
-        computed once per option model: the ``n_envs`` copies of an env share their models."""
-        per_gamma = _SHORTEST.setdefault(self.model, {})
-        if self.gamma not in per_gamma:
-            shortest = shortest_durations(self.model, self.gamma)
-            shortest.setflags(write=False)
-            per_gamma[self.gamma] = shortest
-        return per_gamma[self.gamma]
+        computed once per map: the ``n_envs`` copies of an env share their encodings."""
+        shortest = shortest_durations(self.model, self.gamma)
+        shortest.setflags(write=False)
+        return shortest
 
     def observe(
         self,
@@ -462,7 +454,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         if "start" in options:
             self.state = model.state_index(options["start"])
         elif self.random_start:
-            self.state = int(uniform_choice(self.np_random, self.current.starts))
+            self.state = uniform_choice(self.np_random, self.current.starts)
         else:
             self.state = model.start
         self.start_state = self.state

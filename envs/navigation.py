@@ -111,8 +111,7 @@ class ViaPointNavEnv(gym.Env[np.int64, np.int64]):
         self._applicable: list[list[bool]] = masks.tolist()
         self._names = tuple(self.model.action_name(a) for a in range(self.model.n_actions))
         self._observations = tuple(np.int64(s) for s in range(self.model.n_states))
-        stranded = {*self.model.stranded, self.model.goal}
-        self._starts = [s for s in range(self.model.n_states) if s not in stranded]
+        self._starts = self.model.starts
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

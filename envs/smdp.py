@@ -181,6 +181,13 @@ class OptionModel:
         guarantee is claimed from them."""
         return tuple(s for s, row in enumerate(self.mask) if s != self.goal and not row.any())
 
+    @property
+    def starts(self) -> list[int]:
+        """States an episode can start from: every one but the goal and the stranded ones
+        (the envs' random starts)."""
+        excluded = {*self.stranded, self.goal}
+        return [s for s in range(self.n_states) if s not in excluded]
+
     def task_reward(self, gamma: float) -> np.ndarray:
         """Goal-only task reward per (state, option), valued at the option's start.
 

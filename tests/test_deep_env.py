@@ -106,12 +106,23 @@ def test_observations_built_once_equal_a_fresh_encoding(two_maps: DeepNavEnv) ->
     env.reset(seed=0, options={"map": 1})
     for state in range(env.model.n_states):
         env.state = state
-        env.encode()
-        cached = env.encode()  # read from the cache
         env.current.observations.clear()
-        fresh = env.encode()  # built anew
+        fresh = env.encode()  # built anew, and cached
+        cached = env.encode()  # read from the cache
         for key, array in fresh.items():
             assert np.array_equal(cached[key], array) and cached[key].dtype == array.dtype
-            assert cached[key] is not array
-        cached["slots"][:] = 9.0
+        entry = next(iter(env.current.observations.values()))
+        assert not any(np.shares_memory(cached[k], entry[k]) for k in entry)
+        cached["slots"][:] = 9.0  # a caller writes its copy: the cache is intact
         assert np.array_equal(env.encode()["slots"], fresh["slots"])
+
+
+def test_envs_with_other_observation_formats_share_maps_not_observations() -> None:
+    maps = [generate_map(20, seed=0)]
+    plain = DeepNavEnv(maps, max_via=8, grid_size=16)
+    other = DeepNavEnv(maps, max_via=8, grid_size=16, grid_dtype="float32", option_graph=True)
+    assert plain.maps[0] is other.maps[0]
+    first, _ = plain.reset(seed=0)
+    second, _ = other.reset(seed=0)
+    assert first["grid"].dtype == np.uint8 and "graph" not in first
+    assert second["grid"].dtype == np.float32 and "graph" in second

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from ugrl.config import ConfigError
 from ugrl.deep import (
     CheckpointError,
     DeepRunConfig,
+    build,
     held_out_maps,
     load_checkpoint,
     load_deep_config,
@@ -59,12 +61,21 @@ def test_unknown_key_is_a_clear_error(tmp_path: Path) -> None:
 
 
 def test_the_device_is_configured_and_auto_means_the_gpu_only_where_there_is_one(
-    tmp_path: Path,
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     config = load_deep_config(write_config(tmp_path))
     assert config.train.device == "cpu"
     auto = config.model_copy(update={"train": config.train.model_copy(update={"device": "auto"})})
+    asked: list[str] = []
+    agent_class = build.SMDPDQN
+
+    def recording(*args: Any, **kwargs: Any) -> Any:
+        asked.append(kwargs["device"])
+        return agent_class(*args, **kwargs)
+
+    monkeypatch.setattr(build, "SMDPDQN", recording)
     agent = make_agent(auto, make_vec_env(auto, train_maps_of(auto)))
+    assert asked == ["auto"]  # the config's device reaches the agent
     assert agent.device.type == ("cuda" if th.cuda.is_available() else "cpu")
     data = {**TINY, "train": {**TINY["train"], "device": "tpu"}}
     (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data), encoding="utf-8")

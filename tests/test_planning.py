@@ -144,7 +144,7 @@ def test_exploration_heads_for_the_nearest_untried_option_through_the_model() ->
     assert learner.greedy(0) == 1  # what was experienced
     assert learner.act(0) == 2 and learner.act(2) == 3  # the way to the untried option
     learner.update(Transition(2, 3, 1.0, 1.0, 3, mask[3], True))
-    assert {learner.act(0) for _ in range(20)} <= {1, 2}  # a tie: both routes are 2 options
+    assert {learner.act(0) for _ in range(20)} == {1, 2}  # a tie: both routes are 2 options
     assert learner.act(2) == 3
 
 

@@ -174,11 +174,11 @@ class CommandDataset:
         data = cls()
         n = int(state["counts"].shape[0])
         keys = _keys(state["observations"])
-        for i in range(n):
-            obs = {k: state["observations"][k][i] for k in keys}
-            data._index[_key(obs, keys)] = i
+        if n:
+            rows = _row_keys(state["observations"], keys)
+            data._index = {key: i for i, key in enumerate(rows)}
             for k in keys:
-                data.observations.setdefault(k, []).append(np.array(obs[k]))
+                data.observations[k] = [np.array(row) for row in state["observations"][k]]
         counts = np.asarray(state["counts"], dtype=np.int64)
         data.counts = counts.reshape(n, -1) if n else np.zeros((0, 0), dtype=np.int64)
         data.n_commands = int(state["n_commands"])

@@ -47,12 +47,14 @@ def measure(
     training maps, with ``commands`` user commands in the reward data; ``ratio`` is to the
     first variant measured. ``warmup`` samples run first, untimed: keep it at least
     ``agent.learning_starts``, so that the timed samples include the gradient steps."""
+    names = list(VARIANTS if variants is None else variants)
+    for name in names:  # all refused before any is timed
+        if name not in VARIANTS:
+            raise ValueError(f"unknown throughput variant {name!r}; known: {list(VARIANTS)}")
     set_torch_threads(config)
     maps = train_maps_of(config)
     rows: list[dict[str, Any]] = []
-    for name in VARIANTS if variants is None else variants:
-        if name not in VARIANTS:
-            raise ValueError(f"unknown throughput variant {name!r}; known: {list(VARIANTS)}")
+    for name in names:
         run = with_overrides(config, VARIANTS[name])
         env = make_vec_env(run, maps)
         agent = make_agent(run, env)
