@@ -2,43 +2,30 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 import pytest
 
-from envs.harmonic import HarmonicController
-from envs.line import LineController
 from envs.map_styles import generate_styled_map
 from envs.maps import GridMap
-from envs.smdp import PRIMITIVES, OptionModel, build_option_model, path_length
-from envs.supervisor import SafetySupervisor
+from envs.smdp import OptionModel, build_option_model
 
 
 def every_option_planned(gmap: GridMap, clearance: float, option_range: float) -> OptionModel:
-    """The model with both controllers asked for every (source, target) pair."""
-    sup = SafetySupervisor(gmap.walls, clearance)
-    controllers: dict[str, HarmonicController | LineController] = {
-        "harmonic": HarmonicController(sup),
-        "line": LineController(sup),
-    }
-    names = gmap.via_names
-    n, goal = len(names), gmap.index_of(gmap.goal)
-    mask = np.zeros((n, 2 * n), dtype=bool)
-    next_state = np.full((n, 2 * n), -1, dtype=np.int64)
-    duration = np.zeros((n, 2 * n))
-    paths = {}
-    for s in range(n):
-        for p, primitive in enumerate(PRIMITIVES):
-            for t in range(n):
-                if s == goal or t == s:
-                    continue
-                cells = gmap.via_points[names[s]], gmap.via_points[names[t]]
-                path = controllers[primitive].plan(*cells)
-                if path is not None and path_length(path) <= option_range:
-                    a = p * n + t
-                    mask[s, a], next_state[s, a] = True, t
-                    duration[s, a] = path_length(path)
-                    paths[(s, a)] = path
-    return OptionModel(names, mask, next_state, duration, 0, goal, 1.0, paths)
+    """The model with no target skipped (an unlimited range: nothing is out of reach), cut to
+    ``option_range`` afterwards: what planning every option and keeping those in range gives."""
+    full = build_option_model(gmap, clearance, math.inf)
+    mask = full.mask & (full.duration <= option_range)  # speed 1: duration is path length
+    paths = {key: path for key, path in full.paths.items() if mask[key]}
+    return dataclasses.replace(
+        full,
+        mask=mask,
+        next_state=np.where(mask, full.next_state, -1),
+        duration=np.where(mask, full.duration, 0.0),
+        paths=paths,
+    )
 
 
 def open_room() -> GridMap:
