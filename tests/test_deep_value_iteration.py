@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 import pytest
 import torch as th
@@ -77,6 +79,27 @@ def test_bad_parameters_are_refused() -> None:
         GraphValueIteration(1.0, 30.0)
 
 
+def dijkstra_codes(obs: dict[str, np.ndarray], n_primitives: int) -> np.ndarray:
+    """Shortest code sum to the goal slot of one observation's option graph, by Dijkstra in
+    plain Python (``NO_ROUTE`` where there is none): a reference made another way."""
+    k = obs["graph"].shape[0]
+    graph = obs["graph"].reshape(k, k, 2 * n_primitives).astype(int)
+    applicable, durations = graph[..., :n_primitives] > 127, graph[..., n_primitives:]
+    goal = int(np.flatnonzero(obs["slots"][:, 8] > 0.5)[0])
+    best = {goal: 0}
+    frontier = [(0, goal)]
+    while frontier:
+        d, t = heapq.heappop(frontier)
+        if d > best[t]:
+            continue
+        for s in range(k):  # an option s -> t, its cheapest applicable primitive
+            costs = durations[s, t][applicable[s, t]]
+            if costs.size and d + int(costs.min()) < best.get(s, NO_ROUTE):
+                best[s] = d + int(costs.min())
+                heapq.heappush(frontier, (best[s], s))
+    return np.array([best.get(s, NO_ROUTE) for s in range(k)], dtype=np.float32)
+
+
 def test_values_are_the_rate_times_the_shortest_codes_with_its_gradient(env: DeepNavEnv) -> None:
     """``log V = -rate * d`` on the shortest route, the same from uint8 or float codes, and
     the rate's gradient is what Bellman-Ford's max would pass back: ``-rate * d``."""
@@ -85,6 +108,7 @@ def test_values_are_the_rate_times_the_shortest_codes_with_its_gradient(env: Dee
     graph = th.as_tensor(obs["graph"][None])
     codes = shortest_codes(graph, goal, n_primitives=2)
     assert th.equal(codes.durations, shortest_codes(graph.float(), goal, 2).durations)
+    np.testing.assert_array_equal(codes.durations[0].numpy(), dijkstra_codes(obs, 2))
     layer = GraphValueIteration(GAMMA, 30.0)
     values = layer.log_values(graph, goal)
     reachable = codes.durations < float(NO_ROUTE)
