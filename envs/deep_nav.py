@@ -239,6 +239,10 @@ class EncodedModel:
     mask: np.ndarray
     """``(n_states, n_actions)`` applicability of the model's options."""
 
+    def stacked(self) -> dict[str, np.ndarray]:
+        """The observations as one batch (``(n_states, ...)`` per key, their own dtypes)."""
+        return {key: np.stack([o[key] for o in self.observations]) for key in self.observations[0]}
+
 
 class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
     """Via-point navigation observed as map tensors, with a padded option space.

@@ -95,8 +95,7 @@ class DeepLearner:
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
         self.observations = encoded.observations
         self._batch = {
-            key: th.as_tensor(np.stack([o[key] for o in self.observations]), dtype=th.float32)
-            for key in self.observations[0]
+            key: th.as_tensor(rows, dtype=th.float32) for key, rows in encoded.stacked().items()
         }
         freq = agent.train_freq
         self.train_every = freq.frequency if isinstance(freq, TrainFreq) else int(freq)  # type: ignore[arg-type]

@@ -128,9 +128,7 @@ class Curve:
 def greedy_actions(agent: SMDPDQN, env: DeepNavEnv, index: int) -> np.ndarray:
     """The greedy (``Q_C``) padded action of every state of map ``index``, one batched
     forward pass: a navigation observation is a function of the map and the state alone."""
-    observations = env.encoded_model(index).observations
-    batch = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
-    actions, _ = agent.predict(batch, deterministic=True)
+    actions, _ = agent.predict(env.encoded_model(index).stacked(), deterministic=True)
     return np.asarray(actions, dtype=np.int64).reshape(-1)
 
 
