@@ -39,9 +39,10 @@ robot does not try the alternatives the user has ruled on (it may still pass thr
 way to an untried option elsewhere).
 
 Planned backups are not experience: the learner's ``updates`` counter (which TAMER's weight
-anneals on) is restored after each sweep, and a modelled transition goes to the learner's
-``planned_update``: its ``update``, but for a learner whose update counts evidence (Advise:
-Bayesian Q-learning's posterior mean moves, its counts do not). A deterministic
+anneals on) is restored after each sweep, and each planned backup goes to the learner's
+``planned_update`` with the learned model: by default its ``update`` on one sampled outcome,
+but for a learner whose update counts evidence a backup over every outcome (Advise: Bayesian
+Q-learning's posterior mean moves, its counts do not). A deterministic
 model draws no randomness, so a seeded run reproduces its tables bit for bit; several
 outcomes are sampled from the planner's own generator.
 """
@@ -161,8 +162,11 @@ class Plannable(Protocol):
 
     def update(self, t: Transition) -> float: ...
 
-    def planned_update(self, t: Transition) -> None:
-        """Back up one modelled transition (``MaskedEpsilonGreedy``: ``update``)."""
+    def planned_update(
+        self, state: int, action: int, model: LearnedOptionModel, rng: np.random.Generator
+    ) -> None:
+        """Back up ``(state, action)`` from the learned model (``MaskedEpsilonGreedy``:
+        ``update`` on one outcome sampled with ``rng``)."""
         ...
 
     @property
@@ -375,7 +379,7 @@ class PrioritizedSweeping:
                     break
                 priority[s, a] = 0.0
                 before = self._entries(s, a)
-                learner.planned_update(self.model.sample(s, a, self.rng))
+                learner.planned_update(s, a, self.model, self.rng)
                 self._owe(s, a, _moved(self._entries(s, a), before))
                 self._propagate(s, a)
                 done += 1

@@ -28,7 +28,7 @@ from envs.sampling import uniform_choice
 
 if TYPE_CHECKING:  # algos.learner and algos.planning import Transition from here
     from algos.learner import ValueTables
-    from algos.planning import PrioritizedSweeping
+    from algos.planning import LearnedOptionModel, PrioritizedSweeping
 
 
 class Transition(NamedTuple):
@@ -116,10 +116,13 @@ class MaskedEpsilonGreedy:
             None if budget == 0 else PrioritizedSweeping(self, budget, threshold, seed=self.seed)
         )
 
-    def planned_update(self, t: Transition) -> None:
-        """Back up one modelled transition for the planner: the learner's own ``update``
-        (Advise overrides it: its update counts evidence, a modelled transition is none)."""
-        self.update(t)
+    def planned_update(
+        self, state: int, action: int, model: LearnedOptionModel, rng: np.random.Generator
+    ) -> None:
+        """Back up ``(state, action)`` for the planner from its learned ``model``: the
+        learner's own ``update`` on one outcome sampled with ``rng`` (Advise overrides it: its
+        update counts evidence, a modelled transition is none)."""
+        self.update(model.sample(state, action, rng))
 
     @property
     def backup_step(self) -> float:

@@ -26,6 +26,7 @@ Defaults: ``C = 0.8`` (the paper's experiments vary C in [0.55, 1.0)).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,6 +35,9 @@ from algos.peers.base import TabularPeer
 from algos.peers.bayesian_q import BayesianQ, NormalGammaPrior
 from algos.tabular import Transition
 from envs.sampling import uniform_choice
+
+if TYPE_CHECKING:
+    from algos.planning import LearnedOptionModel
 
 
 def log_feedback_policy(delta: np.ndarray, allowed: np.ndarray, consistency: float) -> np.ndarray:
@@ -91,13 +95,13 @@ class AdviseLearner(TabularPeer):
         self.planned(t, (before,))
         return 0.0
 
-    def planned_update(self, t: Transition) -> None:
-        """A planned backup of ``(t.state, t.action)`` over every outcome the planner's model
-        learned of it: the posterior mean moves, the counts do not (a modelled transition is
-        no evidence, :meth:`BayesianQ.planned_update`)."""
-        if self.planner is None:
-            raise RuntimeError("AdviseLearner.planned_update needs enable_planning first")
-        self.bql.planned_update(self.planner.model.outcomes(t.state, t.action), self.gamma)
+    def planned_update(
+        self, state: int, action: int, model: LearnedOptionModel, rng: np.random.Generator
+    ) -> None:
+        """A planned backup of ``(state, action)`` over every outcome ``model`` learned of it
+        (no sample: ``rng`` is not drawn): the posterior mean moves, the counts do not (a
+        modelled transition is no evidence, :meth:`BayesianQ.planned_update`)."""
+        self.bql.planned_update(model.outcomes(state, action), self.gamma)
 
     @property
     def backup_step(self) -> float:
