@@ -320,7 +320,7 @@ class PrioritizedSweeping:
         if self._busy:
             return
         new_outcome = self.model.observe(t)
-        if new_outcome or t.reward > self._optimism:
+        if new_outcome:  # an outcome is new with its reward, so no known one exceeds this
             self._optimism = max(self._optimism, t.reward)
             self._optimism_stale = True
         s, a = t.state, t.action
