@@ -309,6 +309,17 @@ class BasketDetector:
         x1, y1 = min(ox + m.shape[1], x + w + 2), min(oy + m.shape[0], y + h + 2)
         lab = labels[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
         window = lab == members[0] if len(members) == 1 else np.isin(lab, members)
+        grown = self._with_clipped_face(rgb, (m, ox, oy), window, x0, y0)
+        if grown is not None:  # a glare-clipped face of the basket joins the blob
+            window, x0, y0 = grown
+            rows, cols = np.nonzero(window)
+            x, y = x0 + int(cols.min()), y0 + int(rows.min())
+            w, h = x0 + int(cols.max()) + 1 - x, y0 + int(rows.max()) + 1 - y
+            area = len(rows)
+            fill = area / float(w * h)
+            border = x <= 0 or y <= 0 or x + w >= w_img or y + h >= h_img
+            cx, cy = x0 + float(cols.mean()), y0 + float(rows.mean())
+            y1, x1 = y0 + window.shape[0], x0 + window.shape[1]
         occluded = len(members) > 1 or self._solidity(window) < c.occluded_solidity
 
         f = (h_img / 2.0) / math.tan(math.radians(c.fov_deg) / 2.0)
@@ -361,6 +372,65 @@ class BasketDetector:
             area=area,
             position=position,
         )
+
+    def _with_clipped_face(
+        self,
+        rgb: np.ndarray,
+        pink: tuple[np.ndarray, int, int],
+        window: np.ndarray,
+        x0: int,
+        y0: int,
+    ) -> tuple[np.ndarray, int, int] | None:
+        """The blob joined by the glare-clipped pixels next to it that are its own colour
+        made brighter (and the pink parts they lead to), as a mask and its window's
+        corner; ``None`` when there are none, or when they do not look like the rest of
+        one basket. ``pink``: the cleaned pink mask and its window's corner.
+
+        Under strong light a face of the basket clips one or two channels at 255, and the
+        clipped colour (hue about 300-310 deg at full value) is also what lit magenta and
+        violet boxes show, so no colour table can keep it. Physics can: the face reflects
+        the same paint as the blob beside it, ``o = k c + s`` per channel (``c`` the blob's
+        unclipped colour, ``k > 0`` the brighter light, ``s >= 0`` a highlight of the
+        light's colour), with each clipped channel's ``k c + s`` at or above the clip level.
+        A pixel for which some ``(k, s)`` fits joins the blob if it connects to it.
+        """
+        rgb_win = rgb[y0 : y0 + window.shape[0], x0 : x0 + window.shape[1]]
+        ring = cv2.dilate(window.view(np.uint8), self._kernel).view(bool) & ~window
+        if not (rgb_win[ring].max(axis=1, initial=0) >= CLIP_LEVEL).any():
+            return None
+        own = rgb_win[window]
+        own = own[own.max(axis=1) < CLIP_LEVEL]
+        if len(own) < MIN_REFERENCE_PX:
+            return None
+        paint = np.median(own, axis=0)
+        unclipped = cv2.inRange(rgb, (0, 0, 0), (CLIP_LEVEL - 1,) * 3)
+        white = cv2.inRange(rgb, (CLIP_LEVEL,) * 3, (255, 255, 255))
+        rows, cols = np.nonzero((unclipped | white) == 0)
+        fits = brightened_paint(rgb[rows, cols].astype(np.float64), paint)
+        face = np.zeros(rgb.shape[:2], dtype=np.uint8)
+        face[rows[fits], cols[fits]] = 1
+        mask, px, py = pink
+        face[py : py + mask.shape[0], px : px + mask.shape[1]] |= mask > 0
+        blob = np.zeros_like(face)
+        blob[y0 : y0 + window.shape[0], x0 : x0 + window.shape[1]] = window
+        seed = cv2.dilate(blob, self._kernel)
+        n, labels = cv2.connectedComponents(face | seed, connectivity=8)
+        joined = np.unique(labels[seed.view(bool)])
+        added = np.isin(labels, joined[joined > 0]) & face.view(bool)
+        if not added.any():
+            return None
+        # a face of the basket lies inside the frame and completes its outline: clipped
+        # light that runs to the edge (a wall, a floor) or hangs off the blob (a pale box
+        # or floor tile beside it) is not the basket
+        if added[0].any() or added[-1].any() or added[:, 0].any() or added[:, -1].any():
+            return None
+        gy, gx = np.nonzero(added | blob.view(bool))
+        top, left = max(0, int(gy.min()) - 2), max(0, int(gx.min()) - 2)
+        bottom, right = int(gy.max()) + 3, int(gx.max()) + 3
+        grown = (added | blob.view(bool))[top:bottom, left:right]
+        if self._solidity(grown) < self.config.occluded_solidity:
+            return None
+        return grown, left, top
 
     def _parts(self, stats: np.ndarray, k: int, side: int) -> np.ndarray:
         """Labels of the largest blob ``k`` and of the pink parts an occluder cut off it."""
@@ -471,6 +541,52 @@ def _plan_centre_du(
     fwd = float(w @ (t * (cp + dv * sp)))
     right = float(w @ (t * du))
     return right / (fwd * cp - sp * float(w.sum()))
+
+
+#: A channel at or above this level is clipped: the scene was at least this bright there.
+CLIP_LEVEL = 250
+#: Unclipped blob pixels needed to know the basket's paint for :func:`brightened_paint`.
+MIN_REFERENCE_PX = 4
+#: Grey levels of slack in the brightened-paint fit (rounding, a tinted highlight).
+PAINT_FIT_TOLERANCE = 12.0
+
+
+def brightened_paint(pixels: np.ndarray, paint: np.ndarray) -> np.ndarray:
+    """Which clipped ``N x 3`` RGB ``pixels`` can be ``paint`` (RGB, unclipped) seen under
+    brighter light: ``k paint + s`` with ``k > 0`` and a highlight ``s >= 0`` added to
+    every channel, the unclipped channels equal to it, the clipped ones at least at
+    :data:`CLIP_LEVEL` (all within :data:`PAINT_FIT_TOLERANCE`).
+
+    With one channel clipped, the two others fix ``k`` and ``s``; with two, the one left
+    bounds ``k`` from above (``s >= 0``) and each clipped channel from below. A pixel with
+    every channel clipped (white) could be anything and never fits.
+    """
+    tol = PAINT_FIT_TOLERANCE
+    clipped = pixels >= CLIP_LEVEL
+    n_clipped = clipped.sum(axis=1)
+    fits = np.zeros(len(pixels), dtype=bool)
+    one = np.flatnonzero(n_clipped == 1)
+    if one.size:
+        i = np.argmax(clipped[one], axis=1)
+        j, l = (i + 1) % 3, (i + 2) % 3
+        o = pixels[one]
+        rows = np.arange(len(one))
+        spread = paint[j] - paint[l]
+        steady = np.abs(spread) >= 2.0 * tol  # two nearly equal channels leave k open
+        k = (o[rows, j] - o[rows, l]) / np.where(steady, spread, 1.0)
+        s = o[rows, j] - k * paint[j]
+        fits[one] = steady & (k > 0) & (s >= -tol) & (k * paint[i] + s >= CLIP_LEVEL - tol)
+    two = np.flatnonzero(n_clipped == 2)
+    if two.size:
+        j = np.argmin(clipped[two], axis=1)
+        o = pixels[two, j]
+        k_max = (o + tol) / np.maximum(paint[j], 1.0)
+        # a clipped channel must be brighter in the paint than the unclipped one
+        gap = np.minimum(paint[(j + 1) % 3], paint[(j + 2) % 3]) - paint[j]
+        ordered = gap > 0
+        k_min = np.maximum(0.0, CLIP_LEVEL - tol - o) / np.where(ordered, gap, 1.0)
+        fits[two] = ordered & (k_min <= k_max)
+    return fits
 
 
 def white_balance_table(gains: tuple[float, float, float]) -> np.ndarray | None:
