@@ -394,40 +394,39 @@ class BasketDetector:
         light's colour), with each clipped channel's ``k c + s`` at or above the clip level.
         A pixel for which some ``(k, s)`` fits joins the blob if it connects to it.
         """
-        rgb_win = rgb[y0 : y0 + window.shape[0], x0 : x0 + window.shape[1]]
-        ring = cv2.dilate(window.view(np.uint8), self._kernel).view(bool) & ~window
+        h, w = window.shape
+        ring = cv2.dilate(window.astype(np.uint8), self._kernel).astype(bool) & ~window
+        rgb_win = rgb[y0 : y0 + h, x0 : x0 + w]
         if not (rgb_win[ring].max(axis=1, initial=0) >= CLIP_LEVEL).any():
             return None
         own = rgb_win[window]
         own = own[own.max(axis=1) < CLIP_LEVEL]
         if len(own) < MIN_REFERENCE_PX:
             return None
-        paint = np.median(own, axis=0)
         unclipped = cv2.inRange(rgb, (0, 0, 0), (CLIP_LEVEL - 1,) * 3)
         white = cv2.inRange(rgb, (CLIP_LEVEL,) * 3, (255, 255, 255))
-        rows, cols = np.nonzero((unclipped | white) == 0)
-        fits = brightened_paint(rgb[rows, cols].astype(np.float64), paint)
-        face = np.zeros(rgb.shape[:2], dtype=np.uint8)
-        face[rows[fits], cols[fits]] = 1
+        rows, cols = np.nonzero(cv2.bitwise_or(unclipped, white) == 0)
+        fits = brightened_paint(rgb[rows, cols].astype(np.float64), np.median(own, axis=0))
+        joinable = np.zeros(rgb.shape[:2], dtype=np.uint8)
+        joinable[rows[fits], cols[fits]] = 1
         mask, px, py = pink
-        face[py : py + mask.shape[0], px : px + mask.shape[1]] |= mask > 0
-        blob = np.zeros_like(face)
-        blob[y0 : y0 + window.shape[0], x0 : x0 + window.shape[1]] = window
-        seed = cv2.dilate(blob, self._kernel)
-        n, labels = cv2.connectedComponents(face | seed, connectivity=8)
-        joined = np.unique(labels[seed.view(bool)])
-        added = np.isin(labels, joined[joined > 0]) & face.view(bool)
-        if not added.any():
+        joinable[py : py + mask.shape[0], px : px + mask.shape[1]] |= mask > 0
+        blob = np.zeros(rgb.shape[:2], dtype=bool)
+        blob[y0 : y0 + h, x0 : x0 + w] = window
+        seed = cv2.dilate(blob.astype(np.uint8), self._kernel)
+        _, labels = cv2.connectedComponents(cv2.bitwise_or(joinable, seed), connectivity=8)
+        touching = np.unique(labels[seed > 0])
+        grown = (np.isin(labels, touching[touching > 0]) & (joinable > 0)) | blob
+        if np.array_equal(grown, blob):
             return None
         # a face of the basket lies inside the frame and completes its outline: clipped
         # light that runs to the edge (a wall, a floor) or hangs off the blob (a pale box
-        # or floor tile beside it) is not the basket
-        if added[0].any() or added[-1].any() or added[:, 0].any() or added[:, -1].any():
+        # or floor tile beside it) is not the basket (a cut basket keeps its visible part)
+        if grown[0].any() or grown[-1].any() or grown[:, 0].any() or grown[:, -1].any():
             return None
-        gy, gx = np.nonzero(added | blob.view(bool))
+        gy, gx = np.nonzero(grown)
         top, left = max(0, int(gy.min()) - 2), max(0, int(gx.min()) - 2)
-        bottom, right = int(gy.max()) + 3, int(gx.max()) + 3
-        grown = (added | blob.view(bool))[top:bottom, left:right]
+        grown = grown[top : int(gy.max()) + 3, left : int(gx.max()) + 3]
         if self._solidity(grown) < self.config.occluded_solidity:
             return None
         return grown, left, top
@@ -568,12 +567,12 @@ def brightened_paint(pixels: np.ndarray, paint: np.ndarray) -> np.ndarray:
     one = np.flatnonzero(n_clipped == 1)
     if one.size:
         i = np.argmax(clipped[one], axis=1)
-        j, l = (i + 1) % 3, (i + 2) % 3
+        j, m = (i + 1) % 3, (i + 2) % 3
         o = pixels[one]
         rows = np.arange(len(one))
-        spread = paint[j] - paint[l]
+        spread = paint[j] - paint[m]
         steady = np.abs(spread) >= 2.0 * tol  # two nearly equal channels leave k open
-        k = (o[rows, j] - o[rows, l]) / np.where(steady, spread, 1.0)
+        k = (o[rows, j] - o[rows, m]) / np.where(steady, spread, 1.0)
         s = o[rows, j] - k * paint[j]
         fits[one] = steady & (k > 0) & (s >= -tol) & (k * paint[i] + s >= CLIP_LEVEL - tol)
     two = np.flatnonzero(n_clipped == 2)
