@@ -35,6 +35,7 @@ from functools import cached_property
 
 import cv2
 import numpy as np
+from numba import njit
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from perception.colour_model import DEFAULT_MODEL, ColourModel, load_colour_model
@@ -394,40 +395,10 @@ class BasketDetector:
         light's colour), with each clipped channel's ``k c + s`` at or above the clip level.
         A pixel for which some ``(k, s)`` fits joins the blob if it connects to it.
         """
-        h, w = window.shape
-        ring = cv2.dilate(window.astype(np.uint8), self._kernel).astype(bool) & ~window
-        rgb_win = rgb[y0 : y0 + h, x0 : x0 + w]
-        if not (rgb_win[ring].max(axis=1, initial=0) >= CLIP_LEVEL).any():
-            return None
-        own = rgb_win[window]
-        own = own[own.max(axis=1) < CLIP_LEVEL]
-        if len(own) < MIN_REFERENCE_PX:
-            return None
-        unclipped = cv2.inRange(rgb, (0, 0, 0), (CLIP_LEVEL - 1,) * 3)
-        white = cv2.inRange(rgb, (CLIP_LEVEL,) * 3, (255, 255, 255))
-        rows, cols = np.nonzero(cv2.bitwise_or(unclipped, white) == 0)
-        fits = brightened_paint(rgb[rows, cols].astype(np.float64), np.median(own, axis=0))
-        joinable = np.zeros(rgb.shape[:2], dtype=np.uint8)
-        joinable[rows[fits], cols[fits]] = 1
         mask, px, py = pink
-        joinable[py : py + mask.shape[0], px : px + mask.shape[1]] |= mask > 0
-        blob = np.zeros(rgb.shape[:2], dtype=bool)
-        blob[y0 : y0 + h, x0 : x0 + w] = window
-        seed = cv2.dilate(blob.astype(np.uint8), self._kernel)
-        _, labels = cv2.connectedComponents(cv2.bitwise_or(joinable, seed), connectivity=8)
-        touching = np.unique(labels[seed > 0])
-        grown = (np.isin(labels, touching[touching > 0]) & (joinable > 0)) | blob
-        if np.array_equal(grown, blob):
-            return None
-        # a face of the basket lies inside the frame and completes its outline: clipped
-        # light that runs to the edge (a wall, a floor) or hangs off the blob (a pale box
-        # or floor tile beside it) is not the basket (a cut basket keeps its visible part)
-        if grown[0].any() or grown[-1].any() or grown[:, 0].any() or grown[:, -1].any():
-            return None
-        gy, gx = np.nonzero(grown)
-        top, left = max(0, int(gy.min()) - 2), max(0, int(gx.min()) - 2)
-        grown = grown[top : int(gy.max()) + 3, left : int(gx.max()) + 3]
-        if self._solidity(grown) < self.config.occluded_solidity:
+        reach = round(FACE_REACH * max(window.shape))
+        grown, left, top = _grow_into_clipped(rgb, window, x0, y0, mask, px, py, reach)
+        if grown is None or self._solidity(grown) < self.config.occluded_solidity:
             return None
         return grown, left, top
 
@@ -544,48 +515,143 @@ def _plan_centre_du(
 
 #: A channel at or above this level is clipped: the scene was at least this bright there.
 CLIP_LEVEL = 250
-#: Unclipped blob pixels needed to know the basket's paint for :func:`brightened_paint`.
+#: Unclipped blob pixels needed to know the basket's paint (:func:`fits_brightened_paint`).
 MIN_REFERENCE_PX = 4
+#: How far from the blob, in blob sizes (its box's longer side), a clipped face may reach.
+FACE_REACH = 2.0
 #: Grey levels of slack in the brightened-paint fit (rounding, a tinted highlight).
 PAINT_FIT_TOLERANCE = 12.0
 
 
-def brightened_paint(pixels: np.ndarray, paint: np.ndarray) -> np.ndarray:
-    """Which clipped ``N x 3`` RGB ``pixels`` can be ``paint`` (RGB, unclipped) seen under
-    brighter light: ``k paint + s`` with ``k > 0`` and a highlight ``s >= 0`` added to
-    every channel, the unclipped channels equal to it, the clipped ones at least at
-    :data:`CLIP_LEVEL` (all within :data:`PAINT_FIT_TOLERANCE`).
+@njit(cache=True)
+def fits_brightened_paint(o: np.ndarray, paint: np.ndarray) -> bool:
+    """Whether the uint8 RGB pixel ``o`` can be ``paint`` (RGB, unclipped) seen under
+    brighter light and clipped: ``k paint + s`` with ``k > 0`` and a highlight ``s >= 0``
+    added to every channel, the unclipped channels equal to it, the clipped ones at least
+    at :data:`CLIP_LEVEL` (within :data:`PAINT_FIT_TOLERANCE`).
 
     With one channel clipped, the two others fix ``k`` and ``s``; with two, the one left
-    bounds ``k`` from above (``s >= 0``) and each clipped channel from below. A pixel with
-    every channel clipped (white) could be anything and never fits.
+    bounds ``k`` from above (``s >= 0``), and each clipped channel, which must be brighter
+    in the paint, from below. A pixel with no channel clipped is not a face of this kind,
+    and one with every channel clipped (white) could be anything: neither fits.
     """
     tol = PAINT_FIT_TOLERANCE
-    clipped = pixels >= CLIP_LEVEL
-    n_clipped = clipped.sum(axis=1)
-    fits = np.zeros(len(pixels), dtype=bool)
-    one = np.flatnonzero(n_clipped == 1)
-    if one.size:
-        i = np.argmax(clipped[one], axis=1)
-        j, m = (i + 1) % 3, (i + 2) % 3
-        o = pixels[one]
-        rows = np.arange(len(one))
-        spread = paint[j] - paint[m]
-        steady = np.abs(spread) >= 2.0 * tol  # two nearly equal channels leave k open
-        k = (o[rows, j] - o[rows, m]) / np.where(steady, spread, 1.0)
-        s = o[rows, j] - k * paint[j]
-        fits[one] = steady & (k > 0) & (s >= -tol) & (k * paint[i] + s >= CLIP_LEVEL - tol)
-    two = np.flatnonzero(n_clipped == 2)
-    if two.size:
-        j = np.argmin(clipped[two], axis=1)
-        o = pixels[two, j]
-        k_max = (o + tol) / np.maximum(paint[j], 1.0)
-        # a clipped channel must be brighter in the paint than the unclipped one
-        gap = np.minimum(paint[(j + 1) % 3], paint[(j + 2) % 3]) - paint[j]
-        ordered = gap > 0
-        k_min = np.maximum(0.0, CLIP_LEVEL - tol - o) / np.where(ordered, gap, 1.0)
-        fits[two] = ordered & (k_min <= k_max)
-    return fits
+    n_clipped, i, j = 0, 0, 0
+    for ch in range(3):
+        if o[ch] >= CLIP_LEVEL:
+            n_clipped += 1
+            i = ch
+        else:
+            j = ch
+    if n_clipped == 1:
+        a, b = (i + 1) % 3, (i + 2) % 3
+        spread = paint[a] - paint[b]
+        if abs(spread) < 2.0 * tol:  # two nearly equal channels leave k open
+            return False
+        k = (float(o[a]) - float(o[b])) / spread
+        s = float(o[a]) - k * paint[a]
+        return k > 0.0 and s >= -tol and k * paint[i] + s >= CLIP_LEVEL - tol
+    if n_clipped == 2:
+        oj = float(o[j])
+        gap = min(paint[(j + 1) % 3], paint[(j + 2) % 3]) - paint[j]
+        if gap <= 0.0:  # a channel clipped while one brighter in the paint did not
+            return False
+        return max(0.0, CLIP_LEVEL - tol - oj) / gap <= (oj + tol) / max(paint[j], 1.0)
+    return False
+
+
+@njit(cache=True)
+def _grow_into_clipped(
+    rgb: np.ndarray,
+    blob: np.ndarray,
+    x0: int,
+    y0: int,
+    pink: np.ndarray,
+    px: int,
+    py: int,
+    reach: int,
+) -> tuple[np.ndarray | None, int, int]:
+    """The blob (bool mask at ``(x0, y0)``) grown over the pixels that fit its paint
+    brightened (:func:`fits_brightened_paint`) or are pink (``pink``, the cleaned mask at
+    ``(px, py)``), through 8-neighbours (the first step may skip one mixed pixel): the
+    mask, with a margin of 2, and its top-left corner ``(x, y)``.
+
+    ``None`` when no clipped pixel touches the blob, its paint is unknown (fewer than
+    :data:`MIN_REFERENCE_PX` unclipped pixels), nothing joins, or the growth reaches the
+    image border or goes ``reach`` pixels beyond the blob's box (then it is not a face).
+    """
+    height, width = rgb.shape[0], rgb.shape[1]
+    bh, bw = blob.shape
+    own = np.empty((bh * bw, 3), dtype=np.float64)  # the blob's unclipped pixels
+    n_own, beside, on_border = 0, False, False
+    for y in range(bh):
+        for x in range(bw):
+            iy, ix = y + y0, x + x0
+            brightest = max(rgb[iy, ix, 0], rgb[iy, ix, 1], rgb[iy, ix, 2])
+            if blob[y, x]:
+                on_border |= iy == 0 or ix == 0 or iy == height - 1 or ix == width - 1
+                if brightest < CLIP_LEVEL:
+                    for ch in range(3):
+                        own[n_own, ch] = rgb[iy, ix, ch]
+                    n_own += 1
+            elif brightest >= CLIP_LEVEL and not beside:  # the window holds the blob's ring
+                for yy in range(max(0, y - 1), min(bh, y + 2)):
+                    for xx in range(max(0, x - 1), min(bw, x + 2)):
+                        beside |= blob[yy, xx]
+    if not beside or on_border or n_own < MIN_REFERENCE_PX:
+        return None, 0, 0
+    paint = np.array([np.median(own[:n_own, ch]) for ch in range(3)])
+    # work in the blob's box grown by reach (+2: the margin), in its own coordinates
+    ay, ax = max(0, y0 - reach - 2), max(0, x0 - reach - 2)
+    ah, aw = min(height, y0 + bh + reach + 2) - ay, min(width, x0 + bw + reach + 2) - ax
+    lo_y, hi_y, lo_x, hi_x = (
+        y0 - reach - ay,
+        y0 + bh + reach - ay,
+        x0 - reach - ax,
+        x0 + bw + reach - ax,
+    )
+    grown = np.zeros((ah, aw), dtype=np.bool_)
+    seen = np.zeros((ah, aw), dtype=np.bool_)
+    ys = np.empty(ah * aw, dtype=np.int32)
+    xs = np.empty(ah * aw, dtype=np.int32)
+    n = 0
+    for y in range(bh):
+        for x in range(bw):
+            if blob[y, x]:
+                grown[y + y0 - ay, x + x0 - ax] = seen[y + y0 - ay, x + x0 - ax] = True
+                ys[n], xs[n] = y + y0 - ay, x + x0 - ax
+                n += 1
+    top, left, bottom, right = ah, aw, 0, 0
+    n_blob, head = n, 0
+    while head < n:
+        cy, cx = ys[head], xs[head]
+        step = 2 if head < n_blob else 1
+        head += 1
+        top, left = min(top, cy), min(left, cx)
+        bottom, right = max(bottom, cy + 1), max(right, cx + 1)
+        for yy in range(max(0, cy - step), min(ah, cy + step + 1)):
+            for xx in range(max(0, cx - step), min(aw, cx + step + 1)):
+                if seen[yy, xx]:
+                    continue
+                seen[yy, xx] = True
+                iy, ix = yy + ay, xx + ax
+                in_pink = 0 <= iy - py < pink.shape[0] and 0 <= ix - px < pink.shape[1]
+                if not (
+                    (in_pink and pink[iy - py, ix - px] > 0)
+                    or fits_brightened_paint(rgb[iy, ix], paint)
+                ):
+                    continue
+                if iy in (0, height - 1) or ix in (0, width - 1):
+                    return None, 0, 0
+                if yy < lo_y or yy >= hi_y or xx < lo_x or xx >= hi_x:
+                    return None, 0, 0
+                grown[yy, xx] = True
+                ys[n], xs[n] = yy, xx
+                n += 1
+    if n == n_blob:
+        return None, 0, 0
+    t, lf = max(0, top - 2), max(0, left - 2)
+    return grown[t : bottom + 2, lf : right + 2].copy(), ax + lf, ay + t
 
 
 def white_balance_table(gains: tuple[float, float, float]) -> np.ndarray | None:
