@@ -20,6 +20,7 @@ from perception.basket import (
     BasketDetector,
     DetectorConfig,
     draw_detection,
+    fits_brightened_paint,
     white_balance_table,
 )
 from perception.calibrate import calibrate_size, estimate_white_balance
@@ -351,6 +352,78 @@ def test_border_lowers_confidence_and_min_area_scales() -> None:
     d = BasketDetector()
     assert d.min_area(128, 128) == d.config.min_area_px
     assert d.min_area(240, 320) > d.min_area(128, 128) > d.min_area(48, 64) - 1
+
+
+SIDE = shade(PINK, 0.8)  # the basket's side in the light; its face below is lit brighter
+
+
+def clipped(rgb: tuple[int, int, int], k: float, highlight: float = 0.0) -> tuple[int, ...]:
+    """``rgb`` lit ``k`` times brighter plus a white highlight, as a camera clips it."""
+    return tuple(min(255, round(k * c + highlight)) for c in rgb)
+
+
+@pytest.mark.parametrize("k", [1.3, 1.6, 2.0, 2.5])
+@pytest.mark.parametrize("highlight", [0.0, 25.0])
+def test_a_brightened_paint_fits_when_clipped(k: float, highlight: float) -> None:
+    paint = np.array(SIDE, dtype=np.float64)
+    pixel = np.array(clipped(SIDE, k, highlight), dtype=np.uint8)
+    assert 0 < int((pixel >= 250).sum()) < 3  # one or two channels clipped
+    assert fits_brightened_paint(pixel, paint)
+
+
+@pytest.mark.parametrize(
+    "pixel",
+    [
+        (255, 20, 250),  # a lit magenta box: far too little green for this pink
+        (255, 150, 130),  # salmon: green above blue
+        (190, 60, 255),  # a lit purple: blue clipped, red not, though red is the paint's top
+        (244, 255, 255),  # green and blue clipped, red not
+        (255, 255, 255),  # white: could be anything
+        (230, 90, 160),  # nothing clipped: not a glare face
+    ],
+)
+def test_other_clipped_colours_do_not_fit(pixel: tuple[int, int, int]) -> None:
+    assert not fits_brightened_paint(
+        np.array(pixel, dtype=np.uint8), np.array(SIDE, dtype=np.float64)
+    )
+
+
+def side_and_face(face: tuple[int, ...], face_width: int = 20) -> np.ndarray:
+    """A basket's 20 x 14 px side beside a face of ``face`` colour (``face_width`` wide)."""
+    img = canvas()
+    cv2.rectangle(img, (40, 50), (59, 63), SIDE, -1)
+    cv2.rectangle(img, (60, 50), (59 + face_width, 63), face, -1)
+    return img
+
+
+@pytest.mark.parametrize("k", [1.5, 1.9])
+def test_a_glare_clipped_face_joins_the_blob(k: float) -> None:
+    img = side_and_face(clipped(PINK, k))
+    assert BasketDetector().mask(img)[50:64, 60:80].sum() == 0  # the colours miss the face
+    det = BasketDetector().detect(img)
+    assert det.found and det.bbox == (40, 50, 40, 14) and not det.occluded
+    side_only = BasketDetector().detect(side_and_face((140, 140, 140)))
+    assert side_only.bbox == (40, 50, 20, 14)
+    assert det.bearing < side_only.bearing  # the centre moved right, onto the whole box
+
+
+def test_what_is_not_the_baskets_face_stays_out() -> None:
+    side_only = (40, 50, 20, 14)
+    detector = BasketDetector()
+    # a lit magenta box beside the basket
+    assert detector.detect(side_and_face((255, 20, 250))).bbox == side_only
+    # a face reaching far beyond the blob (a pale wall)
+    assert detector.detect(side_and_face(clipped(PINK, 1.5), face_width=70)).bbox == side_only
+    # clipped light that runs to the image border
+    img = canvas()
+    cv2.rectangle(img, (120, 50), (139, 63), SIDE, -1)
+    cv2.rectangle(img, (140, 50), (159, 63), clipped(PINK, 1.5), -1)
+    assert detector.detect(img).bbox == (120, 50, 20, 14)
+    # a strip hanging off the blob's top corner: no solid outline with it
+    img = canvas()
+    cv2.rectangle(img, (40, 50), (59, 63), SIDE, -1)
+    cv2.rectangle(img, (60, 50), (95, 52), clipped(PINK, 1.5), -1)
+    assert detector.detect(img).bbox == side_only
 
 
 # -- the randomised generator and the per-condition report -------------------------------------
