@@ -391,8 +391,9 @@ class BasketDetector:
         clipped colour (hue about 300-310 deg at full value) is also what lit magenta and
         violet boxes show, so no colour table can keep it. Physics can: the face reflects
         the same paint as the blob beside it, ``o = k c + s`` per channel (``c`` the blob's
-        unclipped colour, ``k > 0`` the brighter light, ``s >= 0`` a highlight of the
-        light's colour), with each clipped channel's ``k c + s`` at or above the clip level.
+        unclipped colour, ``k > 0`` the brighter light, ``s >= 0`` a highlight, the same on
+        every channel: a tinted light's stays within the tolerance), with each clipped
+        channel's ``k c + s`` at or above the clip level.
         A pixel for which some ``(k, s)`` fits joins the blob if it connects to it.
         """
         mask, px, py = pink
@@ -517,7 +518,8 @@ def _plan_centre_du(
 CLIP_LEVEL = 250
 #: Unclipped blob pixels needed to know the basket's paint (:func:`fits_brightened_paint`).
 MIN_REFERENCE_PX = 4
-#: How far from the blob, in blob sizes (its box's longer side), a clipped face may reach.
+#: How far beyond the blob's window (its box and 2 px all round) a clipped face may reach,
+#: in multiples of the window's longer side.
 FACE_REACH = 2.0
 #: Grey levels of slack in the brightened-paint fit (rounding, a tinted highlight).
 PAINT_FIT_TOLERANCE = 12.0
@@ -578,7 +580,7 @@ def _grow_into_clipped(
 
     ``None`` when no clipped pixel touches the blob, its paint is unknown (fewer than
     :data:`MIN_REFERENCE_PX` unclipped pixels), nothing joins, or the growth reaches the
-    image border or goes ``reach`` pixels beyond the blob's box (then it is not a face).
+    image border or goes ``reach`` pixels beyond the blob's window (then it is not a face).
     """
     height, width = rgb.shape[0], rgb.shape[1]
     bh, bw = blob.shape
