@@ -58,6 +58,13 @@ class GridMap:
     source: str = ""
     lines: Mapping[str, int] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        # frozen means the grid too: maps are memoised and shared (styled maps, option
+        # models keyed by the walls' hash), so a write through one holder would change all
+        walls = np.array(self.walls)  # a copy (dtype kept, for validate): the maker keeps its own
+        walls.flags.writeable = False
+        object.__setattr__(self, "walls", walls)
+
     @property
     def shape(self) -> tuple[int, int]:
         return (int(self.walls.shape[0]), int(self.walls.shape[1]))

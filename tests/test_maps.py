@@ -83,6 +83,17 @@ def test_parse_small() -> None:
     assert m.walls.dtype == np.bool_ and m.walls[2, 2] and not m.walls[2, 1]
 
 
+def test_a_maps_grid_is_read_only() -> None:
+    walls = np.zeros((5, 7), dtype=bool)
+    m = GridMap("free", walls, {"a": (1, 1), "b": (3, 5)}, "a", "b")
+    with pytest.raises(ValueError, match="read-only"):
+        m.walls[2, 2] = True  # a memoised map shared by every holder stays as it was made
+    walls[2, 2] = True  # the maker's array is its own: the map keeps what it was given
+    assert not m.walls[2, 2]
+    with pytest.raises(ValueError, match="read-only"):
+        default_map().walls[0, 0] = False
+
+
 @pytest.mark.parametrize(
     "make", [lambda: parse_map(SMALL), default_map, lambda: bundled_map("astro")]
 )
