@@ -526,11 +526,13 @@ PAINT_FIT_TOLERANCE = 12.0
 
 
 @njit(cache=True)
-def fits_brightened_paint(o: np.ndarray, paint: np.ndarray) -> bool:
-    """Whether the uint8 RGB pixel ``o`` can be ``paint`` (RGB, unclipped) seen under
-    brighter light and clipped: ``k paint + s`` with ``k > 0`` and a highlight ``s >= 0``
-    added to every channel, the unclipped channels equal to it, the clipped ones at least
-    at :data:`CLIP_LEVEL` (within :data:`PAINT_FIT_TOLERANCE`).
+def fits_brightened_paint(o: np.ndarray, paint: np.ndarray, lower: np.ndarray) -> bool:
+    """Whether the uint8 RGB pixel ``o`` can be ``paint`` (RGB) seen under brighter light
+    and clipped: ``k paint + s`` with ``k > 0`` and a highlight ``s >= 0`` added to every
+    channel, the unclipped channels equal to it, the clipped ones at least at
+    :data:`CLIP_LEVEL` (within :data:`PAINT_FIT_TOLERANCE`). ``lower`` marks the paint's
+    own clipped channels (a blob clipped all over): known only to be at least the clip
+    level, so any ``k > 0`` clips them, and they cannot fix ``k``.
 
     With one channel clipped, the two others fix ``k`` and ``s``; with two, the one left
     bounds ``k`` from above (``s >= 0``), and each clipped channel, which must be brighter
@@ -548,17 +550,24 @@ def fits_brightened_paint(o: np.ndarray, paint: np.ndarray) -> bool:
     if n_clipped == 1:
         a, b = (i + 1) % 3, (i + 2) % 3
         spread = paint[a] - paint[b]
-        if abs(spread) < 2.0 * tol:  # two nearly equal channels leave k open
+        if lower[a] or lower[b] or abs(spread) < 2.0 * tol:  # k is not determined
             return False
         k = (float(o[a]) - float(o[b])) / spread
         s = float(o[a]) - k * paint[a]
-        return k > 0.0 and s >= -tol and k * paint[i] + s >= CLIP_LEVEL - tol
+        return k > 0.0 and s >= -tol and (lower[i] or k * paint[i] + s >= CLIP_LEVEL - tol)
     if n_clipped == 2:
-        oj = float(o[j])
-        gap = min(paint[(j + 1) % 3], paint[(j + 2) % 3]) - paint[j]
-        if gap <= 0.0:  # a channel clipped while one brighter in the paint did not
+        if lower[j]:
             return False
-        return max(0.0, CLIP_LEVEL - tol - oj) / gap <= (oj + tol) / max(paint[j], 1.0)
+        oj = float(o[j])
+        k_min = 0.0
+        for ch in range(3):
+            if ch == j or lower[ch]:
+                continue
+            gap = paint[ch] - paint[j]
+            if gap <= 0.0:  # a channel clipped while one brighter in the paint did not
+                return False
+            k_min = max(k_min, max(0.0, CLIP_LEVEL - tol - oj) / gap)
+        return k_min <= (oj + tol) / max(paint[j], 1.0)
     return False
 
 
@@ -579,30 +588,52 @@ def _grow_into_clipped(
     mask, with a margin of 2, and its top-left corner ``(x, y)``.
 
     ``None`` when no clipped pixel touches the blob, its paint is unknown (fewer than
-    :data:`MIN_REFERENCE_PX` unclipped pixels), nothing joins, or the growth reaches the
+    :data:`MIN_REFERENCE_PX` unclipped pixels, and as few clipped in one channel only: then
+    those give the paint, that channel a lower bound), nothing joins, or the growth reaches the
     image border or goes ``reach`` pixels beyond the blob's window (then it is not a face).
     """
     height, width = rgb.shape[0], rgb.shape[1]
     bh, bw = blob.shape
-    own = np.empty((bh * bw, 3), dtype=np.float64)  # the blob's unclipped pixels
-    n_own, beside, on_border = 0, False, False
+    own = np.empty((bh * bw, 3), dtype=np.float64)  # the blob's pixels, unclipped first
+    clipped_in = np.full(bh * bw, -1, dtype=np.int64)  # their one clipped channel, or -1
+    n_own, n_one, beside, on_border = 0, 0, False, False
     for y in range(bh):
         for x in range(bw):
             iy, ix = y + y0, x + x0
             brightest = max(rgb[iy, ix, 0], rgb[iy, ix, 1], rgb[iy, ix, 2])
             if blob[y, x]:
                 on_border |= iy == 0 or ix == 0 or iy == height - 1 or ix == width - 1
-                if brightest < CLIP_LEVEL:
+                n_clipped, last = 0, 0
+                for ch in range(3):
+                    if rgb[iy, ix, ch] >= CLIP_LEVEL:
+                        n_clipped, last = n_clipped + 1, ch
+                if n_clipped == 0:
                     for ch in range(3):
                         own[n_own, ch] = rgb[iy, ix, ch]
                     n_own += 1
+                elif n_clipped == 1:  # kept at the far end, for a blob clipped all over
+                    n_one += 1
+                    for ch in range(3):
+                        own[bh * bw - n_one, ch] = rgb[iy, ix, ch]
+                    clipped_in[bh * bw - n_one] = last
             elif brightest >= CLIP_LEVEL and not beside:  # the window holds the blob's ring
                 for yy in range(max(0, y - 1), min(bh, y + 2)):
                     for xx in range(max(0, x - 1), min(bw, x + 2)):
                         beside |= blob[yy, xx]
-    if not beside or on_border or n_own < MIN_REFERENCE_PX:
+    if not beside or on_border:
         return None, 0, 0
-    paint = np.array([np.median(own[:n_own, ch]) for ch in range(3)])
+    lower = np.zeros(3, dtype=np.bool_)  # channels where the paint is only known to clip
+    if n_own >= MIN_REFERENCE_PX:
+        paint = np.array([np.median(own[:n_own, ch]) for ch in range(3)])
+    else:  # the blob clipped all over: its pixels clipped in the channel most of them are
+        tail = clipped_in[bh * bw - n_one :]
+        counts = np.array([np.sum(tail == ch) for ch in range(3)])
+        channel = int(np.argmax(counts))
+        if counts[channel] < MIN_REFERENCE_PX:
+            return None, 0, 0
+        picked = own[bh * bw - n_one :][tail == channel]
+        paint = np.array([np.median(picked[:, ch]) for ch in range(3)])
+        lower[channel] = True
     # work in the blob's box grown by reach (+2: the margin), in its own coordinates
     ay, ax = max(0, y0 - reach - 2), max(0, x0 - reach - 2)
     ah, aw = min(height, y0 + bh + reach + 2) - ay, min(width, x0 + bw + reach + 2) - ax
@@ -640,7 +671,7 @@ def _grow_into_clipped(
                 in_pink = 0 <= iy - py < pink.shape[0] and 0 <= ix - px < pink.shape[1]
                 if not (
                     (in_pink and pink[iy - py, ix - px] > 0)
-                    or fits_brightened_paint(rgb[iy, ix], paint)
+                    or fits_brightened_paint(rgb[iy, ix], paint, lower)
                 ):
                     continue
                 if iy in (0, height - 1) or ix in (0, width - 1):

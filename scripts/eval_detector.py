@@ -64,7 +64,11 @@ def _git_show(rev: str, path: str) -> str | None:
 
 
 def _module_at(rev: str, path: str, source: str) -> types.ModuleType:
-    """``source`` (``path`` at ``rev``) imported under another name."""
+    """``source`` (``path`` at ``rev``) imported under another name.
+
+    Its numba kernels compile in memory: numba caches a kernel beside its source file, and
+    this source has none (today's file must not receive the old revision's kernels)."""
+    source = source.replace("@njit(cache=True)", "@njit(cache=False)")
     module = types.ModuleType(f"{Path(path).stem}_at_{rev}")
     module.__file__ = str(ROOT / path)  # bundled files resolve next to today's
     sys.modules[module.__name__] = module  # pydantic and dataclasses resolve names through it

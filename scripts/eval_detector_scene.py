@@ -15,7 +15,10 @@ Each frame is scored as rendered (``clean``), and through a model of a cheap rea
 (``camera``: a white-balance error of up to 15 % per channel, gamma 0.8-1.25, a slight blur,
 sensor noise of 4 grey levels, JPEG at quality 75), which the generator never produces; the
 white-balance error drawn per frame, or once per seed (``one camera``), and that camera
-white-balanced from its first frame (``calibrated``). Labels come from PyBullet's
+white-balanced from its first frame (``calibrated``). The same view is also rendered under
+a strong light drawn per seed (``glare``: ambient 0.75-0.9, diffuse 0.6-0.8, specular 0.5-0.8,
+from a random direction above, each channel up to 10 % down), which clips lit faces, as the
+randomised set's washed-out light does, in a scene that set never draws. Labels come from PyBullet's
 segmentation of the same view; the unoccluded share from a second render with the
 distractors moved away. Each case is reported on its own with its failures listed (frame,
 visible pixels and share, what the detector returned).
@@ -39,8 +42,8 @@ import numpy as np
 from eval_detector import baseline_detector, baseline_module  # scripts/, beside this one
 
 from envs.retrieval import RetrievalEnv
+from envs.scene import Light, render_frame, to_camera_frame, world_to_cell
 from envs.scene import p as pb
-from envs.scene import render_frame, to_camera_frame, world_to_cell
 from perception.basket import BasketDetector, white_balance_table
 from perception.calibrate import estimate_white_balance
 from perception.dataset import PARK, BasketLabel, Sample, camera_model
@@ -66,6 +69,7 @@ class Case:
     camera: list[Sample] = field(default_factory=list)
     one_camera: list[Sample] = field(default_factory=list)
     calibrated: list[Sample] = field(default_factory=list)
+    glare: list[Sample] = field(default_factory=list)
 
     def variants(self) -> dict[str, list[Sample]]:
         return {
@@ -73,7 +77,20 @@ class Case:
             "camera": self.camera,
             "one camera": self.one_camera,
             "calibrated": self.calibrated,
+            "glare": self.glare,
         }
+
+
+def glare_light(rng: np.random.Generator) -> Light:
+    """A strong light from a random direction above, strong enough to clip lit faces."""
+    base = Light.random(rng, color_spread=0.1)
+    return Light(
+        direction=base.direction,
+        color=base.color,
+        ambient=float(rng.uniform(0.75, 0.9)),
+        diffuse=float(rng.uniform(0.6, 0.8)),
+        specular=float(rng.uniform(0.5, 0.8)),
+    )
 
 
 def _label(env: RetrievalEnv, index: int) -> tuple[np.ndarray, np.ndarray, BasketLabel]:
@@ -161,6 +178,7 @@ def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[st
             gains = (float(drawn[0]), float(drawn[1]), float(drawn[2]))
             balance: np.ndarray | None = None  # the LUT calibrated on the seed's first frame
             calibrated = False
+            glare = glare_light(np.random.default_rng([seed, 3]))
             for kind, xy, yaw, neck, head in poses:
                 robot.place(xy, yaw)
                 if kind == "approach":  # aim the head at the basket, off by the drawn error
@@ -182,6 +200,18 @@ def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[st
                     calibrated = True
                 fixed = mine if balance is None else cv2.LUT(mine, balance)
                 case.calibrated.append(Sample(fixed, depth, label))
+                pose, cam = robot.camera_pose(), robot.cfg
+                lit = render_frame(
+                    env.scene.client,
+                    pose.eye,
+                    pose.yaw,
+                    pose.pitch,
+                    cam.width,
+                    cam.height,
+                    cam.fov_deg,
+                    light=glare,
+                )
+                case.glare.append(Sample(lit.rgb, lit.depth, label))
     finally:
         env.close()
     return cases
@@ -215,7 +245,10 @@ def failures(detector: BasketDetector, samples: list[Sample]) -> list[dict[str, 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="configs/retrieval.yaml")
-    ap.add_argument("--seeds", type=int, default=20, help="seeds 0.. (the task's basket poses)")
+    ap.add_argument(
+        "--seeds", type=int, default=20, help="how many seeds (the task's basket poses)"
+    )
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds from this one on")
     ap.add_argument("--approaches", type=int, default=12, help="approach frames per seed")
     ap.add_argument(
         "--baseline", nargs="+", default=[], help="git revisions whose detectors to compare with"
@@ -223,7 +256,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
-    cases = render_cases(args.config, list(range(args.seeds)), args.approaches)
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    cases = render_cases(args.config, seeds, args.approaches)
     env_detector = make_env(load_config(args.config), physics=False).detector
     fov = env_detector.config.fov_deg
     detectors: dict[str, Any] = {

@@ -355,6 +355,7 @@ def test_border_lowers_confidence_and_min_area_scales() -> None:
 
 
 SIDE = shade(PINK, 0.8)  # the basket's side in the light; its face below is lit brighter
+NOT_CLIPPED = np.zeros(3, dtype=bool)  # the paint's clipped channels: none
 
 
 def clipped(rgb: tuple[int, int, int], k: float, highlight: float = 0.0) -> tuple[int, ...]:
@@ -368,7 +369,7 @@ def test_a_brightened_paint_fits_when_clipped(k: float, highlight: float) -> Non
     paint = np.array(SIDE, dtype=np.float64)
     pixel = np.array(clipped(SIDE, k, highlight), dtype=np.uint8)
     assert 0 < int((pixel >= 250).sum()) < 3  # one or two channels clipped
-    assert fits_brightened_paint(pixel, paint)
+    assert fits_brightened_paint(pixel, paint, NOT_CLIPPED)
 
 
 @pytest.mark.parametrize(
@@ -384,25 +385,47 @@ def test_a_brightened_paint_fits_when_clipped(k: float, highlight: float) -> Non
 )
 def test_other_clipped_colours_do_not_fit(pixel: tuple[int, int, int]) -> None:
     assert not fits_brightened_paint(
-        np.array(pixel, dtype=np.uint8), np.array(SIDE, dtype=np.float64)
+        np.array(pixel, dtype=np.uint8), np.array(SIDE, dtype=np.float64), NOT_CLIPPED
     )
 
 
-def side_and_face(face: tuple[int, ...], face_width: int = 20) -> np.ndarray:
+def test_a_paint_clipped_itself_is_a_lower_bound() -> None:
+    paint = np.array((255.0, 114.0, 202.0))  # red clipped: only known to be >= 250
+    dimmer = np.array((255, 100, 180), dtype=np.uint8)  # k = 0.91 on green and blue
+    red_clipped = np.array((True, False, False))
+    assert fits_brightened_paint(dimmer, paint, red_clipped)  # a redder paint clips at 0.91x
+    assert not fits_brightened_paint(dimmer, paint, NOT_CLIPPED)  # 0.91 x 255 would not clip
+    # a clipped paint channel cannot fix k: green clipped in the pixel leaves red and blue
+    assert not fits_brightened_paint(np.array((240, 255, 200), np.uint8), paint, red_clipped)
+
+
+def side_and_face(
+    face: tuple[int, ...], face_width: int = 20, side: tuple[int, ...] = SIDE
+) -> np.ndarray:
     """A basket's 20 x 14 px side beside a face of ``face`` colour (``face_width`` wide)."""
     img = canvas()
-    cv2.rectangle(img, (40, 50), (59, 63), SIDE, -1)
+    cv2.rectangle(img, (40, 50), (59, 63), side, -1)
     cv2.rectangle(img, (60, 50), (59 + face_width, 63), face, -1)
     return img
 
 
-@pytest.mark.parametrize("k", [1.5, 1.9])
-def test_a_glare_clipped_face_joins_the_blob(k: float) -> None:
-    img = side_and_face(clipped(PINK, k))
-    assert BasketDetector().mask(img)[50:64, 60:80].sum() == 0  # the colours miss the face
+@pytest.mark.parametrize(
+    ("side", "face"),
+    [
+        (SIDE, clipped(PINK, 1.5)),
+        (SIDE, clipped(PINK, 1.9)),
+        # the side clips red too (as the task's basket renders under glare): its green and
+        # blue give the paint
+        ((255, 114, 202), (255, 132, 235)),
+    ],
+)
+def test_a_glare_clipped_face_joins_the_blob(side: tuple[int, ...], face: tuple[int, ...]) -> None:
+    img = side_and_face(face, side=side)
+    assert BasketDetector().mask(img)[50:64, 40:60].all()  # the colours keep the side ...
+    assert BasketDetector().mask(img)[50:64, 60:80].sum() == 0  # ... and miss the face
     det = BasketDetector().detect(img)
     assert det.found and det.bbox == (40, 50, 40, 14) and not det.occluded
-    side_only = BasketDetector().detect(side_and_face((140, 140, 140)))
+    side_only = BasketDetector().detect(side_and_face((140, 140, 140), side=side))
     assert side_only.bbox == (40, 50, 20, 14)
     assert det.bearing < side_only.bearing  # the centre moved right, onto the whole box
 
