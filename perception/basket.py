@@ -521,6 +521,9 @@ MIN_REFERENCE_PX = 4
 #: How far beyond the blob's window (its box and 2 px all round) a clipped face may reach,
 #: in multiples of the window's longer side.
 FACE_REACH = 2.0
+#: A clipped pixel less saturated than this (1 - min / max channel) is nearly white, which
+#: a pale wall or floor is as much as a basket: it never joins.
+MIN_FACE_SATURATION = 0.15
 #: Grey levels of slack in the brightened-paint fit (rounding, a tinted highlight).
 PAINT_FIT_TOLERANCE = 12.0
 
@@ -537,7 +540,8 @@ def fits_brightened_paint(o: np.ndarray, paint: np.ndarray, lower: np.ndarray) -
     With one channel clipped, the two others fix ``k`` and ``s``; with two, the one left
     bounds ``k`` from above (``s >= 0``), and each clipped channel, which must be brighter
     in the paint, from below. A pixel with no channel clipped is not a face of this kind,
-    and one with every channel clipped (white) could be anything: neither fits.
+    and one nearly white (saturation under :data:`MIN_FACE_SATURATION`, every channel
+    clipped included) could be any pale surface: neither fits.
     """
     tol = PAINT_FIT_TOLERANCE
     n_clipped, i, j = 0, 0, 0
@@ -547,6 +551,8 @@ def fits_brightened_paint(o: np.ndarray, paint: np.ndarray, lower: np.ndarray) -
             i = ch
         else:
             j = ch
+    if min(o[0], o[1], o[2]) > (1.0 - MIN_FACE_SATURATION) * max(o[0], o[1], o[2]):
+        return False  # nearly white: as much any pale surface as this paint
     if n_clipped == 1:
         a, b = (i + 1) % 3, (i + 2) % 3
         spread = paint[a] - paint[b]

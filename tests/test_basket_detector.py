@@ -369,7 +369,8 @@ def test_a_brightened_paint_fits_when_clipped(k: float, highlight: float) -> Non
     paint = np.array(SIDE, dtype=np.float64)
     pixel = np.array(clipped(SIDE, k, highlight), dtype=np.uint8)
     assert 0 < int((pixel >= 250).sum()) < 3  # one or two channels clipped
-    assert fits_brightened_paint(pixel, paint, NOT_CLIPPED)
+    nearly_white = int(pixel.min()) > 0.85 * int(pixel.max())  # 2.5x and the highlight
+    assert fits_brightened_paint(pixel, paint, NOT_CLIPPED) == (not nearly_white)
 
 
 @pytest.mark.parametrize(
@@ -380,6 +381,7 @@ def test_a_brightened_paint_fits_when_clipped(k: float, highlight: float) -> Non
         (190, 60, 255),  # a lit purple: blue clipped, red not, though red is the paint's top
         (244, 255, 255),  # green and blue clipped, red not
         (255, 255, 255),  # white: could be anything
+        (255, 249, 255),  # nearly white (a lit pale floor tile): as much any pale surface
         (230, 90, 160),  # nothing clipped: not a glare face
     ],
 )
