@@ -321,7 +321,9 @@ class BasketDetector:
             border = x <= 0 or y <= 0 or x + w >= w_img or y + h >= h_img
             cx, cy = x0 + float(cols.mean()), y0 + float(rows.mean())
             y1, x1 = y0 + window.shape[0], x0 + window.shape[1]
-        occluded = len(members) > 1 or self._solidity(window) < c.occluded_solidity
+        # parts that a clipped face joined into one solid outline are one basket, not cut
+        several = len(members) > 1 and grown is None
+        occluded = several or self._solidity(window) < c.occluded_solidity
 
         f = (h_img / 2.0) / math.tan(math.radians(c.fov_deg) / 2.0)
         u, v = float(cx) + 0.5, float(cy) + 0.5

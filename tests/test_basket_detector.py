@@ -432,6 +432,17 @@ def test_a_glare_clipped_face_joins_the_blob(side: tuple[int, ...], face: tuple[
     assert det.bearing < side_only.bearing  # the centre moved right, onto the whole box
 
 
+def test_parts_joined_by_a_clipped_face_are_one_whole_basket() -> None:
+    img = side_and_face(clipped(PINK, 1.5), face_width=5)  # a lit rim between two sides
+    cv2.rectangle(img, (65, 50), (84, 63), SIDE, -1)
+    det = BasketDetector().detect(img)
+    assert det.found and det.bbox == (40, 50, 45, 14)
+    assert not det.occluded  # the parts were cut by glare, not by something in front
+    cut = img.copy()
+    cut[50:64, 60:65] = (140, 140, 140)  # a grey pole in front instead
+    assert BasketDetector().detect(cut).occluded
+
+
 def test_what_is_not_the_baskets_face_stays_out() -> None:
     side_only = (40, 50, 20, 14)
     detector = BasketDetector()
