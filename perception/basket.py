@@ -595,10 +595,12 @@ def _grow_into_clipped(
     ``(px, py)``), through 8-neighbours (the first step may skip one mixed pixel): the
     mask, with a margin of 2, and its top-left corner ``(x, y)``.
 
-    ``None`` when no clipped pixel touches the blob, its paint is unknown (fewer than
-    :data:`MIN_REFERENCE_PX` unclipped pixels, and as few clipped in one channel only: then
-    those give the paint, that channel a lower bound), nothing joins, or the growth reaches the
-    image border or goes ``reach`` pixels beyond the blob's window (then it is not a face).
+    The paint is the median of the blob's unclipped pixels; a blob with fewer than
+    :data:`MIN_REFERENCE_PX` of them (clipped all over) takes it from its pixels clipped in
+    one channel only, the channel most of them share, which is then a lower bound.
+    ``None`` when no clipped pixel touches the blob, the blob has too few pixels of either
+    kind, nothing joins, or the growth reaches the image border or goes ``reach`` pixels
+    beyond the blob's window (then it is not a face).
     """
     height, width = rgb.shape[0], rgb.shape[1]
     bh, bw = blob.shape
