@@ -34,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from envs.scene import Point, Scene, p, render_frame
+from envs.scene import Light, Point, Scene, p, render_frame
 
 JOINT_X, JOINT_Y, JOINT_YAW, JOINT_NECK, JOINT_HEAD = range(5)
 """Joint indices of the robot multibody (link ``i`` is the child of joint ``i``)."""
@@ -220,8 +220,11 @@ class Robot:
         xy, yaw = self.pose()
         return xy + self.cfg.grasp_distance * np.array([math.cos(yaw), math.sin(yaw)])
 
-    def capture(self, width: int | None = None, height: int | None = None) -> RGBD:
-        """Render the head camera (RGB and metric z-depth) at its current pose."""
+    def capture(
+        self, width: int | None = None, height: int | None = None, light: Light | None = None
+    ) -> RGBD:
+        """Render the head camera (RGB and metric z-depth) at its current pose, under
+        ``light`` (default: :class:`envs.scene.Light`'s)."""
         pose = self.camera_pose()
         frame = render_frame(
             self.client,
@@ -231,6 +234,7 @@ class Robot:
             width or self.cfg.width,
             height or self.cfg.height,
             self.cfg.fov_deg,
+            light=light,
         )
         return RGBD(frame.rgb, frame.depth, pose)
 

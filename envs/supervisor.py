@@ -166,11 +166,10 @@ class SafetySupervisor:
 
     def is_safe(self, point: np.ndarray | tuple[float, float]) -> bool:
         """Whether a continuous ``(row, col)`` point is safe (its rounded cell is)."""
-        r, c = np.asarray(point, dtype=np.float64).reshape(2)
-        if not (math.isfinite(r) and math.isfinite(c)):
+        p = np.asarray(point, dtype=np.float64).reshape(1, 2)
+        if not np.isfinite(p).all():
             return False
-        row, col = math.floor(r + 0.5), math.floor(c + 0.5)  # round_cells, on scalars
-        return 0 <= row < self.shape[0] and 0 <= col < self.shape[1] and bool(self.safe[row, col])
+        return _first_unsafe(p, self.safe, MAX_CHECK_STEP)[0] < 0  # a one-point path
 
     def explain(self, point: np.ndarray | tuple[float, float]) -> str:
         """Why a point is unsafe (collision or clearance), or that it is safe."""

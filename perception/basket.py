@@ -321,9 +321,11 @@ class BasketDetector:
             border = x <= 0 or y <= 0 or x + w >= w_img or y + h >= h_img
             cx, cy = x0 + float(cols.mean()), y0 + float(rows.mean())
             y1, x1 = y0 + window.shape[0], x0 + window.shape[1]
-        # parts that a clipped face joined into one solid outline are one basket, not cut
-        several = len(members) > 1 and grown is None
-        occluded = several or self._solidity(window) < c.occluded_solidity
+        # a grown blob is one solid outline (its parts joined by the basket's own clipped
+        # face): not cut; else several parts or a notched outline say occluded
+        occluded = grown is None and (
+            len(members) > 1 or self._solidity(window) < c.occluded_solidity
+        )
 
         f = (h_img / 2.0) / math.tan(math.radians(c.fov_deg) / 2.0)
         u, v = float(cx) + 0.5, float(cy) + 0.5
@@ -385,18 +387,15 @@ class BasketDetector:
         y0: int,
     ) -> tuple[np.ndarray, int, int] | None:
         """The blob joined by the glare-clipped pixels next to it that are its own colour
-        made brighter (and the pink parts they lead to), as a mask and its window's
-        corner; ``None`` when there are none, or when they do not look like the rest of
-        one basket. ``pink``: the cleaned pink mask and its window's corner.
+        made brighter (:func:`fits_brightened_paint`; the pink parts they lead to join too),
+        as a mask and its window's corner; ``None`` when there are none, or when the grown
+        outline is not solid (:meth:`_solidity` under ``occluded_solidity``: not one box).
+        ``pink``: the cleaned pink mask and its window's corner. ``rgb`` is the frame as the
+        camera gave it, before any white balance: clipping is the sensor's.
 
-        Under strong light a face of the basket clips one or two channels at 255, and the
-        clipped colour (hue about 300-310 deg at full value) is also what lit magenta and
-        violet boxes show, so no colour table can keep it. Physics can: the face reflects
-        the same paint as the blob beside it, ``o = k c + s`` per channel (``c`` the blob's
-        unclipped colour, ``k > 0`` the brighter light, ``s >= 0`` a highlight, the same on
-        every channel: a tinted light's stays within the tolerance), with each clipped
-        channel's ``k c + s`` at or above the clip level.
-        A pixel for which some ``(k, s)`` fits joins the blob if it connects to it.
+        Under strong light a face of the basket clips one or two channels, and the clipped
+        colour (hue about 300-310 deg at full value) is also what lit magenta and violet
+        boxes show, so no colour table can keep it; the paint beside it can tell them apart.
         """
         mask, px, py = pink
         reach = round(FACE_REACH * max(window.shape))

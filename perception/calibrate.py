@@ -24,7 +24,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.basket import BasketDetector, DetectorConfig, elevation, size_from_depth
+from perception.basket import (
+    CLIP_LEVEL,
+    BasketDetector,
+    DetectorConfig,
+    elevation,
+    size_from_depth,
+)
 
 
 @dataclass(frozen=True)
@@ -64,7 +70,8 @@ def estimate_white_balance(
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise ValueError(f"expected an HxWx3 uint8 RGB image, got {rgb.shape} {rgb.dtype}")
     pixels = rgb.reshape(-1, 3).astype(np.float64)
-    usable = (pixels.max(axis=1) < 250) & (pixels.max(axis=1) > 25)
+    brightest = pixels.max(axis=1)
+    usable = (brightest < CLIP_LEVEL) & (brightest > 25)
     gains = np.ones(3)
     for r in range(max(1, rounds)):
         seen = pixels * gains

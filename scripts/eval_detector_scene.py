@@ -63,7 +63,8 @@ class Case:
     white-balance error drawn per frame (``camera``), one error per seed (``one_camera``:
     one robot's camera), and that camera corrected by the gains
     :func:`perception.calibrate.estimate_white_balance` measured on the seed's first frame
-    (``calibrated``: what ``camera_white_balance`` from ``ugrl calibrate-basket`` does)."""
+    (``calibrated``: what ``camera_white_balance`` from ``ugrl calibrate-basket`` does);
+    and the same views under a strong light (``glare``)."""
 
     clean: list[Sample] = field(default_factory=list)
     camera: list[Sample] = field(default_factory=list)
@@ -200,17 +201,7 @@ def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[st
                     calibrated = True
                 fixed = mine if balance is None else cv2.LUT(mine, balance)
                 case.calibrated.append(Sample(fixed, depth, label))
-                pose, cam = robot.camera_pose(), robot.cfg
-                lit = render_frame(
-                    env.scene.client,
-                    pose.eye,
-                    pose.yaw,
-                    pose.pitch,
-                    cam.width,
-                    cam.height,
-                    cam.fov_deg,
-                    light=glare,
-                )
+                lit = robot.capture(light=glare)
                 case.glare.append(Sample(lit.rgb, lit.depth, label))
     finally:
         env.close()

@@ -363,14 +363,15 @@ def clipped(rgb: tuple[int, int, int], k: float, highlight: float = 0.0) -> tupl
     return tuple(min(255, round(k * c + highlight)) for c in rgb)
 
 
-@pytest.mark.parametrize("k", [1.3, 1.6, 2.0, 2.5])
-@pytest.mark.parametrize("highlight", [0.0, 25.0])
+@pytest.mark.parametrize(
+    ("k", "highlight"),
+    [(1.3, 0.0), (1.6, 0.0), (2.0, 0.0), (2.5, 0.0), (1.3, 25.0), (1.6, 25.0), (2.0, 25.0)],
+)
 def test_a_brightened_paint_fits_when_clipped(k: float, highlight: float) -> None:
     paint = np.array(SIDE, dtype=np.float64)
     pixel = np.array(clipped(SIDE, k, highlight), dtype=np.uint8)
     assert 0 < int((pixel >= 250).sum()) < 3  # one or two channels clipped
-    nearly_white = int(pixel.min()) > 0.85 * int(pixel.max())  # 2.5x and the highlight
-    assert fits_brightened_paint(pixel, paint, NOT_CLIPPED) == (not nearly_white)
+    assert fits_brightened_paint(pixel, paint, NOT_CLIPPED)
 
 
 @pytest.mark.parametrize(
@@ -382,6 +383,7 @@ def test_a_brightened_paint_fits_when_clipped(k: float, highlight: float) -> Non
         (244, 255, 255),  # green and blue clipped, red not
         (255, 255, 255),  # white: could be anything
         (255, 249, 255),  # nearly white (a lit pale floor tile): as much any pale surface
+        clipped(SIDE, 2.5, 25.0),  # (255, 228, 255): this pink, but washed out nearly white
         (230, 90, 160),  # nothing clipped: not a glare face
     ],
 )
