@@ -73,10 +73,16 @@ class DetectorConfig(BaseModel):
     min_area_px: int = Field(
         default=4,
         ge=1,
-        description="smallest blob accepted at 128x128, pixels; scaled with the image's side "
-        "(small: the sliver of a basket hidden but for its rim is a few pixels)",
+        description="smallest blob (with the parts an occluder cut off it) accepted at "
+        "128x128, pixels; scaled with the image's side (small: the sliver of a basket hidden "
+        "but for its rim is a few pixels)",
     )
-    min_area_floor_px: int = Field(default=4, ge=1, description="never below this, pixels")
+    min_area_floor_px: int = Field(
+        default=4,
+        ge=1,
+        description="never below this, pixels; a blob's largest piece must reach it too "
+        "(pieces all smaller are speckle)",
+    )
     full_confidence_px: int = Field(
         default=32, ge=1, description="blobs this big (at 128x128, scaled) get full size score"
     )
@@ -247,8 +253,9 @@ class BasketDetector:
         return cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._kernel), x0, y0
 
     def min_area(self, height: int, width: int) -> int:
-        """Smallest blob accepted in a frame of this size: ``min_area_px`` at 128x128,
-        scaled with the image's side (not its area, so a small far basket still counts)."""
+        """Smallest blob, its parts counted, accepted in a frame of this size:
+        ``min_area_px`` at 128x128, scaled with the image's side (not its area, so a small
+        far basket still counts)."""
         c = self.config
         return max(c.min_area_floor_px, round(c.min_area_px * self._scale(height, width)))
 
@@ -286,15 +293,18 @@ class BasketDetector:
         cents += (ox, oy)
         areas = stats[1:, cv2.CC_STAT_AREA]
         k = 1 + int(np.argmax(areas))
-        if int(areas[k - 1]) < self.min_area(h_img, w_img):
+        if int(areas[k - 1]) < c.min_area_floor_px:  # speckle: no piece of any size
             return NOT_FOUND
         members = self._parts(stats, k, min(h_img, w_img))
         part = stats[members]
+        area = int(part[:, 4].sum())
+        # the blob with its parts: a rim that aliasing breaks into pieces is one object
+        if area < self.min_area(h_img, w_img):
+            return NOT_FOUND
         x = int(part[:, 0].min())
         y = int(part[:, 1].min())
         w = int((part[:, 0] + part[:, 2]).max()) - x
         h = int((part[:, 1] + part[:, 3]).max()) - y
-        area = int(part[:, 4].sum())
         fill = area / float(w * h)
         border = x <= 0 or y <= 0 or x + w >= w_img or y + h >= h_img
         aspect = w / float(h)

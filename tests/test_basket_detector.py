@@ -168,6 +168,30 @@ def test_synthetic_finds_a_thin_rim() -> None:
     assert det.found and det.bbox == (40, 50, 2, 14)
 
 
+def test_a_rim_broken_into_pieces_is_one_basket() -> None:
+    """At 320x240 the smallest blob is 9 px; a rim that aliasing breaks into pieces of
+    4 + 3 + 3 px (none 9 alone) is found whole."""
+    img = canvas(320, 240)
+    d = BasketDetector()
+    assert d.min_area(240, 320) == 9
+    for y0, y1 in ((100, 103), (107, 109), (113, 115)):  # a 1 px wide rim, cut twice
+        img[y0 : y1 + 1, 150] = PINK
+    det = d.detect(img)
+    assert det.found and det.bbox == (150, 100, 1, 16) and det.area == 10
+
+
+def test_speckle_stays_out_however_much_of_it() -> None:
+    """Pieces under ``min_area_floor_px`` are speckle (a lit corner of a violet ball):
+    no number of them together makes a basket."""
+    img = canvas(320, 240)
+    for i in range(2):
+        for j in range(3):  # six 2 px pieces, 12 px in all, in a 7 x 9 box
+            img[100 + 4 * j, 150 + 5 * i : 152 + 5 * i] = PINK
+    d = BasketDetector()
+    assert d.config.min_area_floor_px > 2 and d.min_area(240, 320) < 12
+    assert not d.detect(img).found
+
+
 def test_detector_rejects_bad_input_and_config() -> None:
     with pytest.raises(ValueError, match="uint8"):
         BasketDetector().detect(np.zeros((10, 10, 3), dtype=np.float32))
