@@ -533,8 +533,12 @@ MIN_REFERENCE_PX = 4
 #: in multiples of the window's longer side.
 FACE_REACH = 2.0
 #: A clipped pixel less saturated than this (1 - min / max channel) is nearly white, which
-#: a pale wall or floor is as much as a basket: it never joins.
+#: a pale wall or floor is as much as a basket: any dark paint plus a highlight fits it.
 MIN_FACE_SATURATION = 0.15
+#: ... so it joins only as the paint under more light alone (no highlight), at most this
+#: many times as bright as the blob's paint. Washed-out faces of validation baskets needed
+#: 1.8-3.1; a lit pale floor tile beside a dark basket needed 7.4.
+MAX_WHITE_FACE_GAIN = 4.0
 #: Grey levels of slack in the brightened-paint fit (rounding, a tinted highlight).
 PAINT_FIT_TOLERANCE = 12.0
 
@@ -551,8 +555,10 @@ def fits_brightened_paint(o: np.ndarray, paint: np.ndarray, lower: np.ndarray) -
     With one channel clipped, the two others fix ``k`` and ``s``; with two, the one left
     bounds ``k`` from above (``s >= 0``), and each clipped channel, which must be brighter
     in the paint, from below. A pixel with no channel clipped is not a face of this kind,
-    and one nearly white (saturation under :data:`MIN_FACE_SATURATION`, every channel
-    clipped included) could be any pale surface: neither fits.
+    nor is one clipped in every channel. One nearly white (saturation under
+    :data:`MIN_FACE_SATURATION`) could be any pale surface; it fits only with two channels
+    clipped and no highlight (``s = 0``: ``k`` from the channel left), ``k`` at most
+    :data:`MAX_WHITE_FACE_GAIN`.
     """
     tol = PAINT_FIT_TOLERANCE
     n_clipped, i, j = 0, 0, 0
@@ -563,7 +569,17 @@ def fits_brightened_paint(o: np.ndarray, paint: np.ndarray, lower: np.ndarray) -
         else:
             j = ch
     if min(o[0], o[1], o[2]) > (1.0 - MIN_FACE_SATURATION) * max(o[0], o[1], o[2]):
-        return False  # nearly white: as much any pale surface as this paint
+        # nearly white: any dark paint plus a highlight fits; only more light on it may
+        if n_clipped != 2 or lower[j]:
+            return False
+        cj = max(paint[j], 1.0)
+        k_low, k_high = (float(o[j]) - tol) / cj, (float(o[j]) + tol) / cj
+        if k_low > MAX_WHITE_FACE_GAIN:
+            return False
+        for ch in range(3):
+            if ch != j and not lower[ch] and k_high * paint[ch] < CLIP_LEVEL - tol:
+                return False
+        return True
     if n_clipped == 1:
         a, b = (i + 1) % 3, (i + 2) % 3
         spread = paint[a] - paint[b]

@@ -17,6 +17,7 @@ from pydantic import ValidationError
 from envs.retrieval import detection_point
 from envs.scene import DISTRACTOR_COLORS, Scene, SceneConfig, render_frame
 from perception.basket import (
+    MAX_WHITE_FACE_GAIN,
     BasketDetector,
     DetectorConfig,
     draw_detection,
@@ -406,8 +407,7 @@ def test_a_brightened_paint_fits_when_clipped(k: float, highlight: float) -> Non
         (190, 60, 255),  # a lit purple: blue clipped, red not, though red is the paint's top
         (244, 255, 255),  # green and blue clipped, red not
         (255, 255, 255),  # white: could be anything
-        (255, 249, 255),  # nearly white (a lit pale floor tile): as much any pale surface
-        clipped(SIDE, 2.5, 25.0),  # (255, 228, 255): this pink, but washed out nearly white
+        (252, 246, 243),  # nearly white, one channel clipped: a highlight, any paint
         (230, 90, 160),  # nothing clipped: not a glare face
     ],
 )
@@ -415,6 +415,19 @@ def test_other_clipped_colours_do_not_fit(pixel: tuple[int, int, int]) -> None:
     assert not fits_brightened_paint(
         np.array(pixel, dtype=np.uint8), np.array(SIDE, dtype=np.float64), NOT_CLIPPED
     )
+
+
+def test_a_nearly_white_face_fits_only_as_more_light_on_the_paint() -> None:
+    """Any paint plus a highlight fits a nearly white pixel, so it joins only as the paint
+    under more light alone, at most ``MAX_WHITE_FACE_GAIN`` times as bright."""
+    face = np.array((255, 229, 255), dtype=np.uint8)  # saturation 0.10
+    light_pink = np.array((202.0, 130.0, 172.0))
+    assert fits_brightened_paint(face, light_pink, NOT_CLIPPED)  # 229 / 130: 1.8 x
+    tile = np.array((255, 249, 255), dtype=np.uint8)  # a lit pale floor tile
+    dark_pink = np.array((85.0, 33.0, 64.0))
+    assert MAX_WHITE_FACE_GAIN < 249 / 33
+    assert not fits_brightened_paint(tile, dark_pink, NOT_CLIPPED)  # 7.5 x: not its face
+    assert fits_brightened_paint(tile, dark_pink * 2.0, NOT_CLIPPED)  # 3.8 x
 
 
 def test_a_paint_clipped_itself_is_a_lower_bound() -> None:
