@@ -228,7 +228,7 @@ class BasketDetector:
         ``inRange``); the table and the clean-up then run on their bounding window only,
         which in most frames is a small part of the image (and in basket-free frames is
         usually empty). The window has a margin of 2 pixels, so the 3x3 closing sees what
-        it would see in the whole frame.
+        it would see in the whole frame, and one of zeros beyond the frame's edge.
         """
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"expected an HxWx3 uint8 RGB image, got {rgb.shape} {rgb.dtype}")
@@ -250,7 +250,10 @@ class BasketDetector:
             m = self._table.mask_hsv(hsv[y0:y1, x0:x1])
         else:
             m = cand[y0:y1, x0:x1]
-        return cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._kernel), x0, y0
+        # beyond the frame nothing is pink: OpenCV's erosion would count it as set, which
+        # pulls a blob 1 px short of the image edge onto it (then cut by the border)
+        padded = cv2.copyMakeBorder(m, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+        return cv2.morphologyEx(padded, cv2.MORPH_CLOSE, self._kernel)[1:-1, 1:-1], x0, y0
 
     def min_area(self, height: int, width: int) -> int:
         """Smallest blob, its parts counted, accepted in a frame of this size:

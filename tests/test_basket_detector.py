@@ -193,6 +193,18 @@ def test_speckle_stays_out_however_much_of_it() -> None:
     assert not d.detect(img).found
 
 
+def test_a_blob_one_pixel_short_of_the_edge_stays_off_it() -> None:
+    """The 3x3 closing sees nothing pink beyond the frame: a basket ending one column
+    before the edge is not pulled onto it (which would flag it cut by the border)."""
+    img = canvas()
+    cv2.rectangle(img, (130, 50), (158, 71), PINK, -1)  # the frame's last column is 159
+    det = BasketDetector().detect(img)
+    assert det.found and det.bbox == (130, 50, 29, 22) and not det.touches_border
+    cv2.rectangle(img, (130, 50), (159, 71), PINK, -1)
+    det = BasketDetector().detect(img)
+    assert det.found and det.bbox == (130, 50, 30, 22) and det.touches_border
+
+
 def test_detector_rejects_bad_input_and_config() -> None:
     with pytest.raises(ValueError, match="uint8"):
         BasketDetector().detect(np.zeros((10, 10, 3), dtype=np.float32))
