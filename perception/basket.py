@@ -366,7 +366,9 @@ class BasketDetector:
         du_centre = (
             None
             if border or occluded
-            else _plan_centre_du(rows, cols, x0, y0, f, pitch, w_img, h_img)
+            else _plan_centre_du(
+                rows, cols, x0, y0, f, pitch, w_img, h_img, distance, c.basket_height_m
+            )
         )
         bearing = math.atan2(-(du if du_centre is None else du_centre), 1.0)
 
@@ -490,6 +492,11 @@ class BasketDetector:
         return f * size_depth(w_px, area_px, e, c.basket_width_m, c.basket_height_m)
 
 
+#: How far below the plan view's plane the basket's centre lies, in half its height: the
+#: plane is exact for the rim, the sides and the floor inside lie lower. Fitted on
+#: validation frames (seeds 2600, 1500): the plane itself (0) left clear baskets 45 px
+#: and wider 0.18-0.29 deg too far out, the centre (1) 0.27-0.31 too far in.
+CENTRE_BELOW_PLANE = 0.4
 #: A plan-view centre needs every blob pixel at least this far below the horizon (in the
 #: normalised image coordinate); nearer the horizon the floor-plane weights blow up.
 MIN_BELOW_HORIZON = 0.02
@@ -504,14 +511,20 @@ def _plan_centre_du(
     pitch: float,
     width: int,
     height: int,
+    distance: float,
+    basket_height: float,
 ) -> float | None:
-    """The image column (normalised, ``du``) of the blob's centre seen from above.
+    """The image column (normalised, ``du``) of the basket's centre seen from above.
 
     Perspective makes the near part of a box look bigger, so the silhouette's centroid
     leans towards it (up to 2.6 deg for a large basket close by). Each pixel is mapped to
     a horizontal plane below the camera and weighted by the plane area it covers
-    (``t^3``, with ``t`` the ray's length to the plane per unit of height), which is exact
-    for the top face and the floor inside; the area-weighted centre is projected back.
+    (``t^3``, with ``t`` the ray's length to the plane per unit of height); the
+    area-weighted centre is projected back from a little below that plane. The plane is
+    exact for the top face, but the basket's centre lies lower (:data:`CENTRE_BELOW_PLANE`),
+    and in a pitched camera a lower point of the same plan position is nearer the image's
+    middle column; the plane's drop below the camera, which scales that, follows from
+    ``distance`` (range to the centre, metres) and ``basket_height`` (metres).
     ``None`` when a pixel is too near the horizon for the plane to be meaningful.
     ``rows``/``cols``: the blob's pixels in the window at ``(x0, y0)``.
     """
@@ -523,9 +536,15 @@ def _plan_centre_du(
         return None
     t = 1.0 / below
     w = t**3
-    fwd = float(w @ (t * (cp + dv * sp)))
-    right = float(w @ (t * du))
-    return right / (fwd * cp - sp * float(w.sum()))
+    total = float(w.sum())
+    fwd = float(w @ (t * (cp + dv * sp))) / total  # the plane's centre, per unit drop
+    right = float(w @ (t * du)) / total
+    # distance^2 = (right^2 + fwd^2) top^2 + (top + lower)^2, for the plane's drop `top`
+    lower, a = CENTRE_BELOW_PLANE * 0.5 * basket_height, right * right + fwd * fwd + 1.0
+    root = math.sqrt(max(0.0, lower * lower - a * (lower * lower - distance * distance)))
+    top = (root - lower) / a
+    drop = 1.0 + lower / top if top > 0.0 else 1.0  # the centre's drop, per unit
+    return right / (fwd * cp - sp * drop)
 
 
 #: A channel at or above this level is clipped: the scene was at least this bright there.

@@ -646,6 +646,29 @@ def test_bearing_of_a_large_yawed_basket_close_by(basket_yaw: float) -> None:
     assert abs(math.degrees(det.bearing)) < 1.0
 
 
+@pytest.mark.parametrize("side_deg", [8.0, 14.0])
+def test_bearing_of_a_large_basket_close_by_off_to_the_side(side_deg: float) -> None:
+    """Seen from above and to one side, the rim's plane puts the centre too far out (in a
+    pitched camera a lower point of the same plan position lies nearer the middle column):
+    the plan centre is projected back from the basket's centre, below the rim."""
+    size = (0.18, 0.18, 0.11)
+    pitch = math.radians(-45.0)
+    with Scene(room_map(), SceneConfig(basket_size=size)) as scene:
+        centre = np.array([2.0, -3.0, size[2] / 2])
+        scene.add_basket(centre[:2], 0.0)
+        eye = centre + 0.5 * np.array([-math.cos(pitch), 0.0, -math.sin(pitch)])
+        yaw = math.radians(side_deg)  # the camera turned left: the basket right of its axis
+        frame = render_frame(scene.client, eye, yaw, pitch, 128, 128, 60.0)
+    cfg = DetectorConfig(basket_width_m=size[0], basket_height_m=size[2])
+    det = BasketDetector(cfg).detect(frame.rgb, camera_pitch=pitch)
+    assert det.found and not (det.occluded or det.touches_border)
+    d = centre - eye
+    left = -d[0] * math.sin(yaw) + d[1] * math.cos(yaw)
+    ahead = d[0] * math.cos(yaw) + d[1] * math.sin(yaw)
+    truth = math.atan2(left, ahead * math.cos(pitch) + d[2] * math.sin(pitch))
+    assert abs(math.degrees(det.bearing - truth)) < 0.4  # from the rim's plane: 0.45, 0.62
+
+
 CAST = (1.15, 0.88, 1.0)  # a camera's channel gains, off by up to 15 %
 
 
