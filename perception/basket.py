@@ -415,9 +415,25 @@ class BasketDetector:
         mask, px, py = pink
         reach = round(FACE_REACH * max(window.shape))
         grown, left, top = _grow_into_clipped(rgb, window, x0, y0, mask, px, py, reach)
-        if grown is None or self._solidity(grown) < self.config.occluded_solidity:
+        if grown is None:
+            return None
+        grown = self._without_small_parts(grown)
+        if self._solidity(grown) < self.config.occluded_solidity:
             return None
         return grown, left, top
+
+    def _without_small_parts(self, grown: np.ndarray) -> np.ndarray:
+        """The grown blob without the parts under ``merge_min_share`` of its largest: a
+        speck that joined the small unlit blob is judged again against the whole basket,
+        as :meth:`_parts` would have judged it. Pieces 1 px apart are one (the growth's
+        first step skips a mixed pixel)."""
+        bridged = cv2.dilate(grown.astype(np.uint8), self._kernel)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(bridged, connectivity=8)
+        if n <= 2:
+            return grown
+        inside = np.bincount(labels[grown], minlength=n)[1:]  # grown pixels per part
+        keep = 1 + np.flatnonzero(inside >= self.config.merge_min_share * inside.max())
+        return grown & np.isin(labels, keep)
 
     def _parts(self, stats: np.ndarray, k: int, side: int) -> np.ndarray:
         """Labels of the largest blob ``k`` and of the pink parts an occluder cut off it."""

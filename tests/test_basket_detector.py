@@ -494,6 +494,17 @@ def test_parts_joined_by_a_clipped_face_are_one_whole_basket() -> None:
     assert BasketDetector().detect(cut).occluded
 
 
+def test_a_speck_beside_the_unlit_rim_leaves_once_the_face_joins() -> None:
+    """A 4 px speck is a part of the 80 px unlit rim (5 % of it), not of the whole lit
+    basket: it would spoil the grown outline's solidity and keep the face out."""
+    img = canvas()
+    cv2.rectangle(img, (60, 50), (89, 69), clipped(PINK, 1.5), -1)  # the lit face
+    cv2.rectangle(img, (56, 50), (59, 69), SIDE, -1)  # the unlit rim beside it
+    cv2.rectangle(img, (48, 44), (49, 45), SIDE, -1)  # a speck above the rim
+    det = BasketDetector().detect(img)
+    assert det.found and det.bbox == (56, 50, 34, 20) and not det.occluded
+
+
 def test_what_is_not_the_baskets_face_stays_out() -> None:
     side_only = (40, 50, 20, 14)
     detector = BasketDetector()
