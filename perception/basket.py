@@ -428,7 +428,7 @@ class BasketDetector:
         as :meth:`_parts` would have judged it. Pieces 1 px apart are one (the growth's
         first step skips a mixed pixel)."""
         bridged = cv2.dilate(grown.astype(np.uint8), self._kernel)
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(bridged, connectivity=8)
+        n, labels = cv2.connectedComponents(bridged, connectivity=8)
         if n <= 2:
             return grown
         inside = np.bincount(labels[grown], minlength=n)[1:]  # grown pixels per part
