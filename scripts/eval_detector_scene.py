@@ -15,13 +15,13 @@ Each frame is scored as rendered (``clean``), and through a model of a cheap rea
 (``camera``: a white-balance error of up to 15 % per channel, gamma 0.8-1.25, a slight blur,
 sensor noise of 4 grey levels, JPEG at quality 75), which the generator never produces; the
 white-balance error drawn per frame, or once per seed (``one camera``), and that camera
-white-balanced from its first frame (``calibrated``). The same view is also rendered under
-a strong light drawn per seed (``glare``: ambient 0.75-0.9, diffuse 0.6-0.8, specular 0.5-0.8,
-from a random direction above, each channel up to 10 % down), which clips lit faces, as the
-randomised set's washed-out light does, in a scene that set never draws. Labels come from PyBullet's
-segmentation of the same view; the unoccluded share from a second render with the
-distractors moved away. Each case is reported on its own with its failures listed (frame,
-visible pixels and share, what the detector returned).
+white-balanced from its first frame that shows a neutral surface (``calibrated``). The same
+view is also rendered under a strong light drawn per seed (``glare``: ambient 0.75-0.9,
+diffuse 0.6-0.8, specular 0.5-0.8, from a random direction above, each channel up to 10 %
+down), which clips lit faces, as the randomised set's washed-out light does, in a scene that
+set never draws. Labels come from PyBullet's segmentation of the same view; the unoccluded
+share from a second render with the distractors moved away. Each case is reported on its
+own with its failures listed (frame, visible pixels and share, what the detector returned).
 ``--baseline REV ...`` scores older detectors (as in ``scripts/eval_detector.py``) on the
 very same frames.
 
@@ -63,8 +63,8 @@ class Case:
     white-balance error drawn per frame (``camera``), one error per seed (``one_camera``:
     one robot's camera), and that camera corrected by the gains
     :func:`perception.calibrate.estimate_white_balance` measured on the seed's first frame
-    (``calibrated``: what ``camera_white_balance`` from ``ugrl calibrate-basket`` does);
-    and the same views under a strong light (``glare``)."""
+    with a neutral surface (``calibrated``: what ``camera_white_balance`` from
+    ``ugrl calibrate-basket`` does); and the same views under a strong light (``glare``)."""
 
     clean: list[Sample] = field(default_factory=list)
     camera: list[Sample] = field(default_factory=list)
@@ -149,6 +149,17 @@ def _label(env: RetrievalEnv, index: int) -> tuple[np.ndarray, np.ndarray, Baske
     return frame.rgb, frame.depth, label
 
 
+def _first_white_balance(frames: list[np.ndarray]) -> np.ndarray | None:
+    """The white-balance LUT calibrated on the first of a camera's frames that shows a
+    neutral surface (what ``ugrl calibrate-basket`` needs); ``None`` when none does."""
+    for rgb in frames:
+        try:
+            return white_balance_table(estimate_white_balance(rgb))
+        except ValueError:
+            continue
+    return None
+
+
 def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[str, Case]:
     """Frames of the task's scene per seed: the search scan and approaches to the basket."""
     cases = {"search": Case(), "approach": Case()}
@@ -177,8 +188,7 @@ def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[st
                 poses.append(("approach", xy, facing, 0.0, math.radians(rng.uniform(-8.0, 8.0))))
             drawn = np.random.default_rng([seed, 2]).uniform(0.85, 1.15, 3)  # this seed's camera
             gains = (float(drawn[0]), float(drawn[1]), float(drawn[2]))
-            balance: np.ndarray | None = None  # the LUT calibrated on the seed's first frame
-            calibrated = False
+            uncalibrated: list[tuple[Case, Sample]] = []  # this seed's frames, to calibrate
             glare = glare_light(np.random.default_rng([seed, 3]))
             for kind, xy, yaw, neck, head in poses:
                 robot.place(xy, yaw)
@@ -196,13 +206,13 @@ def render_cases(config_path: str, seeds: list[int], approaches: int) -> dict[st
                 case.camera.append(Sample(noisy, depth, label))
                 mine = camera_model(rgb, np.random.default_rng([seed, label.index, 1]), gains=gains)
                 case.one_camera.append(Sample(mine, depth, label))
-                if not calibrated:  # the first frame of the seed calibrates its camera
-                    balance = white_balance_table(estimate_white_balance(mine))
-                    calibrated = True
-                fixed = mine if balance is None else cv2.LUT(mine, balance)
-                case.calibrated.append(Sample(fixed, depth, label))
+                uncalibrated.append((case, Sample(mine, depth, label)))
                 lit = robot.capture(light=glare)
                 case.glare.append(Sample(lit.rgb, lit.depth, label))
+            balance = _first_white_balance([s.rgb for _, s in uncalibrated])
+            for case, s in uncalibrated:
+                fixed = s.rgb if balance is None else cv2.LUT(s.rgb, balance)
+                case.calibrated.append(Sample(fixed, s.depth, s.label))
     finally:
         env.close()
     return cases
