@@ -569,7 +569,7 @@ CLIP_LEVEL = 250
 MIN_REFERENCE_PX = 4
 #: How far beyond the blob's window (its box and 2 px all round) a clipped face may reach,
 #: in multiples of the window's longer side.
-FACE_REACH = 2.0
+FACE_REACH = 3.0
 #: A clipped pixel less saturated than this (1 - min / max channel) is nearly white, which
 #: a pale wall or floor is as much as a basket: any dark paint plus a highlight fits it.
 MIN_FACE_SATURATION = 0.15

@@ -505,13 +505,23 @@ def test_a_speck_beside_the_unlit_rim_leaves_once_the_face_joins() -> None:
     assert det.found and det.bbox == (56, 50, 34, 20) and not det.occluded
 
 
+def test_a_face_much_larger_than_its_unlit_seed_joins() -> None:
+    """A basket clipped all but a 6 x 6 px corner: its face reaches 2.6 windows beyond
+    that seed, within ``FACE_REACH``."""
+    img = canvas()
+    cv2.rectangle(img, (40, 50), (45, 55), SIDE, -1)
+    cv2.rectangle(img, (46, 50), (73, 55), clipped(PINK, 1.5), -1)
+    det = BasketDetector().detect(img)
+    assert det.found and det.bbox == (40, 50, 34, 6)
+
+
 def test_what_is_not_the_baskets_face_stays_out() -> None:
     side_only = (40, 50, 20, 14)
     detector = BasketDetector()
     # a lit magenta box beside the basket
     assert detector.detect(side_and_face((255, 20, 250))).bbox == side_only
-    # a face reaching far beyond the blob (a pale wall)
-    assert detector.detect(side_and_face(clipped(PINK, 1.5), face_width=70)).bbox == side_only
+    # a face reaching more than FACE_REACH windows beyond the blob (a pale wall)
+    assert detector.detect(side_and_face(clipped(PINK, 1.5), face_width=90)).bbox == side_only
     # clipped light that runs to the image border
     img = canvas()
     cv2.rectangle(img, (120, 50), (139, 63), SIDE, -1)
