@@ -12,11 +12,14 @@ Method: every pixel goes through a colour model fitted to rendered frames
 that a hand-set HSV box loses (the box is still there, ``colour_model="hsv"``, for
 comparison). Then a 3x3 closing, the largest connected component together with the parts
 of the basket an occluder has cut off it (components within a few pixels), and a shape
-check (area scaled to the image, fill ratio, aspect) that rejects specks and odd shapes.
+check (area of all the parts scaled to the image, fill ratio, aspect) that rejects specks
+and odd shapes. A face of the basket that glare has clipped, which no colour table can
+keep, joins the blob when it is the blob's own paint made brighter.
 
-Geometry: the bearing is that of the blob's centre seen from above (each pixel weighted
+Geometry: the bearing is that of the basket's centre seen from above (each pixel weighted
 by the floor area it covers, which undoes the perspective that makes the near part look
-bigger), or of the visible part's centroid when the blob touches the
+bigger, and the centre taken a little below the rim), or of the visible part's centroid
+when the blob touches the
 image border or looks occluded (it came in several parts, its outline is notched, or,
 with depth, something nearer borders it) the detection says so (``touches_border``,
 ``occluded``) and its confidence drops, because the centroid and the apparent size are
