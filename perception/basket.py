@@ -580,8 +580,42 @@ MIN_FACE_SATURATION = 0.15
 #: many times as bright as the blob's paint. Washed-out faces of validation baskets needed
 #: 1.8-3.1; a lit pale floor tile beside a dark basket needed 7.4.
 MAX_WHITE_FACE_GAIN = 4.0
-#: Grey levels of slack in the brightened-paint fit (rounding, a tinted highlight).
+#: Grey levels of slack in the brightened-paint fit (rounding, a tinted light).
 PAINT_FIT_TOLERANCE = 12.0
+#: With that slack a tiny ``k`` and a large highlight fit any pixel whose two unclipped
+#: channels are within twice the slack: the face must get at least this share of the
+#: paint's light.
+MIN_FACE_GAIN = 0.5
+
+
+@njit(cache=True)
+def _gain_and_highlight_exist(
+    o: np.ndarray, paint: np.ndarray, a: int, b: int, i: int, i_lower: bool
+) -> bool:
+    """Whether some ``k > 0`` and ``s >= 0`` put ``k paint + s`` within
+    :data:`PAINT_FIT_TOLERANCE` of ``o`` on the unclipped channels ``a`` and ``b`` and at
+    least at the clip level on the clipped channel ``i`` (unless the paint's own ``i`` is
+    clipped, ``i_lower``), with ``k`` at least :data:`MIN_FACE_GAIN`. Each bound is
+    ``s >= l0 - l1 k`` or ``s <= u0 - u1 k``; every lower bound under every upper one
+    leaves an interval of ``k``. (An exact solve on ``a`` and ``b`` would turn a light's few
+    per cent of colour into a negative highlight.)"""
+    tol = PAINT_FIT_TOLERANCE
+    oa, ob = float(o[a]), float(o[b])
+    lows = [(oa - tol, paint[a]), (ob - tol, paint[b]), (0.0, 0.0)]
+    if not i_lower:
+        lows.append((CLIP_LEVEL - tol, paint[i]))
+    highs = [(oa + tol, paint[a]), (ob + tol, paint[b])]
+    k_lo, k_hi = MIN_FACE_GAIN, np.inf
+    for l0, l1 in lows:
+        for u0, u1 in highs:
+            alpha, beta = u0 - l0, l1 - u1  # alpha + beta k >= 0
+            if beta > 0.0:
+                k_lo = max(k_lo, -alpha / beta)
+            elif beta < 0.0:
+                k_hi = min(k_hi, alpha / -beta)
+            elif alpha < 0.0:
+                return False
+    return k_lo <= k_hi
 
 
 @njit(cache=True)
@@ -626,9 +660,7 @@ def fits_brightened_paint(o: np.ndarray, paint: np.ndarray, lower: np.ndarray) -
         spread = paint[a] - paint[b]
         if lower[a] or lower[b] or abs(spread) < 2.0 * tol:  # k is not determined
             return False
-        k = (float(o[a]) - float(o[b])) / spread
-        s = float(o[a]) - k * paint[a]
-        return k > 0.0 and s >= -tol and (lower[i] or k * paint[i] + s >= CLIP_LEVEL - tol)
+        return _gain_and_highlight_exist(o, paint, a, b, i, lower[i])
     if n_clipped == 2:
         if lower[j]:
             return False

@@ -442,12 +442,25 @@ def test_a_nearly_white_face_fits_only_as_more_light_on_the_paint() -> None:
     assert fits_brightened_paint(tile, dark_pink * 2.0, NOT_CLIPPED)  # 3.8 x
 
 
+def test_a_tinted_light_is_within_the_tolerance() -> None:
+    """Under a bluish light a lit face is 1.81 x the paint in green and 1.85 x in blue: an
+    exact solve on the two reads a highlight of -20, but 1.83 x with none is within 3 grey
+    levels of both."""
+    paint = np.array((166.0, 103.0, 132.0))
+    assert fits_brightened_paint(np.array((255, 186, 244), np.uint8), paint, NOT_CLIPPED)
+    # but not as almost no light and a large highlight: a salmon wall beside a paint whose
+    # red clips (green and blue 23 apart, within twice the slack, so k = 0.01 would do)
+    red_clipped = np.array((True, False, False))
+    salmon = np.array((255, 174, 151), np.uint8)
+    assert not fits_brightened_paint(salmon, np.array((255.0, 83.0, 201.0)), red_clipped)
+
+
 def test_a_paint_clipped_itself_is_a_lower_bound() -> None:
     paint = np.array((255.0, 114.0, 202.0))  # red clipped: only known to be >= 250
-    dimmer = np.array((255, 100, 180), dtype=np.uint8)  # k = 0.91 on green and blue
+    dimmer = np.array((255, 90, 160), dtype=np.uint8)  # k = 0.79 on green and blue
     red_clipped = np.array((True, False, False))
-    assert fits_brightened_paint(dimmer, paint, red_clipped)  # a redder paint clips at 0.91x
-    assert not fits_brightened_paint(dimmer, paint, NOT_CLIPPED)  # 0.91 x 255 would not clip
+    assert fits_brightened_paint(dimmer, paint, red_clipped)  # a redder paint clips at 0.79x
+    assert not fits_brightened_paint(dimmer, paint, NOT_CLIPPED)  # 0.79 x 255 would not clip
     # a clipped paint channel cannot fix k: green clipped in the pixel leaves red and blue
     assert not fits_brightened_paint(np.array((240, 255, 200), np.uint8), paint, red_clipped)
 
