@@ -168,11 +168,6 @@ class MapEncoding:
         return _ENCODINGS[key]
 
     @functools.cached_property
-    def starts(self) -> list[int]:
-        """Random-start candidates (``OptionModel.starts``), once per map."""
-        return self.model.starts
-
-    @functools.cached_property
     def shortest(self) -> np.ndarray:
         """Duration of the task-optimal route to ``model.goal`` from every via point (read-only),
         computed once per map: the ``n_envs`` copies of an env share their encodings."""
@@ -458,7 +453,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         if "start" in options:
             self.state = model.state_index(options["start"])
         elif self.random_start:
-            self.state = uniform_choice(self.np_random, self.current.starts)
+            self.state = uniform_choice(self.np_random, self.current.model.starts)
         else:
             self.state = model.start
         self.start_state = self.state

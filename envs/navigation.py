@@ -111,7 +111,6 @@ class ViaPointNavEnv(gym.Env[np.int64, np.int64]):
         self._applicable: list[list[bool]] = masks.tolist()
         self._names = tuple(self.model.action_name(a) for a in range(self.model.n_actions))
         self._observations = tuple(np.int64(s) for s in range(self.model.n_states))
-        self._starts = self.model.starts
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -119,8 +118,8 @@ class ViaPointNavEnv(gym.Env[np.int64, np.int64]):
         super().reset(seed=seed)
         if options and "start" in options:
             self.state = self.model.state_index(options["start"])
-        elif self.random_start and self._starts:
-            self.state = uniform_choice(self.np_random, self._starts)
+        elif self.random_start and self.model.starts:
+            self.state = uniform_choice(self.np_random, self.model.starts)
         else:
             self.state = self.model.start
         self.options_taken = 0

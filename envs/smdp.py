@@ -13,6 +13,7 @@ model in the outcome form, so value iteration, ``W``, ``H_w`` and policy evaluat
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import heapq
 from collections.abc import Sequence
@@ -181,12 +182,12 @@ class OptionModel:
         guarantee is claimed from them."""
         return tuple(s for s, row in enumerate(self.mask) if s != self.goal and not row.any())
 
-    @property
-    def starts(self) -> list[int]:
+    @functools.cached_property
+    def starts(self) -> tuple[int, ...]:
         """States an episode can start from: every one but the goal and the stranded ones
-        (the envs' random starts)."""
+        (the envs' random starts), found once per model."""
         excluded = {*self.stranded, self.goal}
-        return [s for s in range(self.n_states) if s not in excluded]
+        return tuple(s for s in range(self.n_states) if s not in excluded)
 
     def task_reward(self, gamma: float) -> np.ndarray:
         """Goal-only task reward per (state, option), valued at the option's start.

@@ -333,8 +333,7 @@ class BasketDetector:
             x, y = x0 + int(cols.min()), y0 + int(rows.min())
             w, h = x0 + int(cols.max()) + 1 - x, y0 + int(rows.max()) + 1 - y
             area = len(rows)
-            fill = area / float(w * h)
-            border = x <= 0 or y <= 0 or x + w >= w_img or y + h >= h_img
+            fill = area / float(w * h)  # (border stays False: the growth stops at the edge)
             cx, cy = x0 + float(cols.mean()), y0 + float(rows.mean())
             y1, x1 = y0 + window.shape[0], x0 + window.shape[1]
         # a grown blob is one solid outline (its parts joined by the basket's own clipped
@@ -592,13 +591,12 @@ MIN_FACE_GAIN = 0.5
 def _gain_and_highlight_exist(
     o: np.ndarray, paint: np.ndarray, a: int, b: int, i: int, i_lower: bool
 ) -> bool:
-    """Whether some ``k > 0`` and ``s >= 0`` put ``k paint + s`` within
+    """Whether some ``k >= MIN_FACE_GAIN`` and ``s >= 0`` put ``k paint + s`` within
     :data:`PAINT_FIT_TOLERANCE` of ``o`` on the unclipped channels ``a`` and ``b`` and at
     least at the clip level on the clipped channel ``i`` (unless the paint's own ``i`` is
-    clipped, ``i_lower``), with ``k`` at least :data:`MIN_FACE_GAIN`. Each bound is
-    ``s >= l0 - l1 k`` or ``s <= u0 - u1 k``; every lower bound under every upper one
-    leaves an interval of ``k``. (An exact solve on ``a`` and ``b`` would turn a light's few
-    per cent of colour into a negative highlight.)"""
+    clipped, ``i_lower``). Each bound is ``s >= l0 - l1 k`` or ``s <= u0 - u1 k``; every
+    lower bound under every upper one leaves an interval of ``k``. (An exact solve on ``a``
+    and ``b`` would turn a light's few per cent of colour into a negative highlight.)"""
     tol = PAINT_FIT_TOLERANCE
     oa, ob = float(o[a]), float(o[b])
     lows = [(oa - tol, paint[a]), (ob - tol, paint[b]), (0.0, 0.0)]
@@ -627,10 +625,11 @@ def fits_brightened_paint(o: np.ndarray, paint: np.ndarray, lower: np.ndarray) -
     own clipped channels (a blob clipped all over): known only to be at least the clip
     level, so any ``k > 0`` clips them, and they cannot fix ``k``.
 
-    With one channel clipped, the two others fix ``k`` and ``s``; with two, the one left
-    bounds ``k`` from above (``s >= 0``), and each clipped channel, which must be brighter
-    in the paint, from below. A pixel with no channel clipped is not a face of this kind,
-    nor is one clipped in every channel. One nearly white (saturation under
+    With one channel clipped, some ``k >= MIN_FACE_GAIN`` and ``s`` must fit the two others
+    (:func:`_gain_and_highlight_exist`), whose paint must differ enough to pin ``k``; with
+    two, the one left bounds ``k`` from above (``s >= 0``), and each clipped channel, which
+    must be brighter in the paint, from below. A pixel with no channel clipped is not a face
+    of this kind, nor is one clipped in every channel. One nearly white (saturation under
     :data:`MIN_FACE_SATURATION`) could be any pale surface; it fits only with two channels
     clipped and no highlight (``s = 0``: ``k`` from the channel left), ``k`` at most
     :data:`MAX_WHITE_FACE_GAIN`.
