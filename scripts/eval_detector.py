@@ -17,6 +17,12 @@ Example (the report's numbers; a few minutes on one core):
 --size 320x240``
 ``taskset -c 1 python scripts/eval_detector.py results/test7128 results/test7320 --baseline
 6d2bfd4 be3cd05 --json results/det_test7.json --figure results/det_worst7.png``
+
+``--changes A B`` instead compares two detectors frame by frame (``now``: this tree's): the
+frames whose detection differs, those found by one only (with their visible pixels), the
+clear baskets whose bearing error moved by more than ``--moved`` deg, and the bearing error
+signed away from the image's middle column per apparent width (a lean outwards or
+inwards), e.g. ``--changes 11ce110 57906d4`` for what the centre below the rim changed.
 """
 
 from __future__ import annotations
@@ -44,6 +50,8 @@ from perception.metrics import (
     evaluate,
     evaluate_rows,
     format_report,
+    is_clear,
+    matches,
     worst_cases,
 )
 from ugrl.experiments.common import write_png
@@ -172,6 +180,78 @@ def best_fps(
     return best
 
 
+#: Apparent widths (true box, pixels) at which the outward-lean buckets of ``--changes`` start.
+WIDTH_BUCKETS = (0, 15, 30, 45)
+
+
+def frame_changes(
+    before: Any, after: Any, samples: list[Sample], clear_fraction: float, moved_deg: float
+) -> dict[str, Any]:
+    """``before`` against ``after`` on each frame (see ``--changes`` in the module docstring)."""
+    changed, found, moved = 0, [], []
+    lean: dict[int, list[tuple[float, float]]] = {b: [] for b in WIDTH_BUCKETS}
+    for s in samples:
+        lab = s.label
+        a = before.detect(s.rgb, camera_pitch=lab.pitch)
+        b = after.detect(s.rgb, camera_pitch=lab.pitch)
+        changed += (a.found, a.bbox) != (b.found, b.bbox)
+        if a.found != b.found:
+            kind = "positive" if lab.visible else "negative" if lab.visible_px == 0 else "ignored"
+            found.append(
+                {
+                    "frame": lab.index,
+                    "visible_px": lab.visible_px,
+                    "kind": kind,
+                    "found_after": b.found,
+                }
+            )
+        if not (is_clear(lab, clear_fraction) and matches(a, lab) and matches(b, lab)):
+            continue
+        assert lab.bearing is not None and lab.bbox is not None
+        ea, eb = (math.degrees(d.bearing - lab.bearing) for d in (a, b))
+        if abs(abs(ea) - abs(eb)) > moved_deg:
+            moved.append({"frame": lab.index, "before_deg": ea, "after_deg": eb})
+        away = 1.0 if lab.bearing >= 0 else -1.0  # positive: further from the middle column
+        bucket = max(w for w in WIDTH_BUCKETS if lab.bbox[2] >= w)
+        lean[bucket].append((away * ea, away * eb))
+    both = np.abs([e for errs in lean.values() for e in errs]).reshape(-1, 2)
+    return {
+        "changed": changed,
+        "found": found,
+        "moved": moved,
+        "clear_abs_deg": {  # the clear baskets both found: p95 and max, before and after
+            "n": len(both),
+            "p95": np.percentile(both, 95, axis=0).tolist() if len(both) else [],
+            "max": both.max(axis=0).tolist() if len(both) else [],
+        },
+        "outward_mean_deg": {
+            str(w): [float(np.mean([e[i] for e in errs])) for i in (0, 1)] + [len(errs)]
+            for w, errs in lean.items()
+            if errs
+        },
+    }
+
+
+def print_changes(data_dir: str, revs: tuple[str, str], changes: dict[str, Any]) -> None:
+    print(f"== {data_dir}: {revs[0]} -> {revs[1]}, {changes['changed']} detections differ")
+    for f in changes["found"]:
+        print(
+            f"  frame {f['frame']} ({f['kind']}, {f['visible_px']} px): found "
+            f"{'after only' if f['found_after'] else 'before only'}"
+        )
+    for m in changes["moved"]:
+        print(f"  frame {m['frame']}: bearing {m['before_deg']:.2f} -> {m['after_deg']:.2f} deg")
+    clear = changes["clear_abs_deg"]
+    if clear["n"]:
+        (p_a, p_b), (m_a, m_b) = clear["p95"], clear["max"]
+        print(
+            f"  clear (n={clear['n']}): bearing error p95 {p_a:.3f} -> {p_b:.3f}, "
+            f"max {m_a:.2f} -> {m_b:.2f} deg"
+        )
+    for w, (ea, eb, n) in changes["outward_mean_deg"].items():
+        print(f"  width >= {w} px (n={n}): outward lean {ea:+.3f} -> {eb:+.3f} deg")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data_dirs", nargs="+", help="dataset directories from make_basket_dataset")
@@ -185,9 +265,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--fps-only", action="store_true", help="measure frames/s only")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     ap.add_argument("--figure", type=Path, default=None, help="PNG of the worst misses")
+    ap.add_argument(
+        "--changes",
+        nargs=2,
+        metavar=("A", "B"),
+        default=None,
+        help="compare two revisions' detectors frame by frame instead ('now': this tree)",
+    )
+    ap.add_argument("--moved", type=float, default=0.3, help="--changes: bearing moves, deg")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)  # one core, as the robot's budget assumes
-    olds = {rev: baseline_module(rev) for rev in args.baseline}
+    olds = {rev: baseline_module(rev) for rev in (args.changes or args.baseline) if rev != "now"}
     results: dict[str, Any] = {}
     worst: list[tuple[Sample, Any, str]] = []
     for data_dir in args.data_dirs:
@@ -196,6 +284,15 @@ def main(argv: list[str] | None = None) -> None:
         detector = BasketDetector(base)
         samples = list(load_samples(data_dir))
         w, h = labels[0].width, labels[0].height
+        if args.changes is not None:
+            a, b = (
+                detector if rev == "now" else baseline_detector(olds[rev], rev, base.fov_deg)
+                for rev in args.changes
+            )
+            changes = frame_changes(a, b, samples, args.clear_fraction, args.moved)
+            print_changes(str(data_dir), (args.changes[0], args.changes[1]), changes)
+            results[str(data_dir)] = {"changes": changes, "revisions": args.changes}
+            continue
         dets: dict[str, Any] = {
             rev: baseline_detector(module, rev, labels[0].fov_deg) for rev, module in olds.items()
         }
