@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import subprocess
@@ -267,6 +268,28 @@ def test_rendered_precision_recall(frames: list[Sample]) -> None:
     assert rep.recall >= 0.9
     assert rep.recall_clear == 1.0
     assert rep.bearing_deg.p95 < BEARING_TOL_DEG
+
+
+def test_frame_changes_finds_what_a_second_detector_changed(frames: list[Sample]) -> None:
+    """``eval_detector.py --changes``: nothing between a detector and itself; a wider field
+    of view moves bearings, not boxes; a blind one loses every basket found before."""
+    spec = importlib.util.spec_from_file_location(
+        "eval_detector", ROOT / "scripts" / "eval_detector.py"
+    )
+    assert spec is not None and spec.loader is not None
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    same = script.frame_changes(BasketDetector(), BasketDetector(), frames, 0.8, 0.3)
+    assert same["changed"] == 0 and not same["found"] and not same["moved"]
+    wide = BasketDetector(DetectorConfig(fov_deg=75.0))
+    moved = script.frame_changes(BasketDetector(), wide, frames, 0.8, 0.3)
+    assert moved["changed"] == 0 and moved["moved"] and not moved["found"]
+    assert all(abs(abs(m["before_deg"]) - abs(m["after_deg"])) > 0.3 for m in moved["moved"])
+    blind = BasketDetector(DetectorConfig(min_area_px=100_000))
+    lost = script.frame_changes(BasketDetector(), blind, frames, 0.8, 0.3)
+    found_before = [s.label.index for s in frames if BasketDetector().detect(s.rgb).found]
+    assert [f["frame"] for f in lost["found"]] == found_before
+    assert not any(f["found_after"] for f in lost["found"]) and not lost["moved"]
 
 
 def test_dataset_files_and_determinism(tmp_path: Path) -> None:
