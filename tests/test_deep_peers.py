@@ -8,7 +8,13 @@ import pytest
 import torch as th
 
 from algos.deep.learner import DeepLearner
-from algos.deep.peers import DeepAdviseLearner, DeepCoachLearner, DeepTamerLearner
+from algos.deep.peers import (
+    DeepAdviseLearner,
+    DeepCoachLearner,
+    DeepHGDaggerLearner,
+    DeepIWRLearner,
+    DeepTamerLearner,
+)
 from algos.peers.tamer import credit_weights
 from algos.tabular import Transition
 from tests.conftest import config_path
@@ -149,6 +155,47 @@ def test_deep_coach_steps_its_policy_with_feedback_as_the_advantage(setup: Setup
     coach._pending, coach._g = False, None
     assert coach.policy(state)[liked] > prior[np.argmin(q_task)]
     assert coach.update(step(setup, state)) == 0.0 and len(coach.replay) == 1
+
+
+def test_deep_hg_dagger_imitates_the_aggregated_labels(setup: Setup) -> None:
+    base = setup.learner
+    assert isinstance(base, DeepLearner)
+    dagger = DeepHGDaggerLearner(base.agent, base.encoded_model(), seed=0, temperature=0.5)
+    state = setup.model.start
+    options = np.flatnonzero(setup.model.mask[state])
+    q_task = dagger._q_values()[0][state][options].astype(np.float64)
+    prior = np.exp(q_task / 0.5) / np.exp(q_task / 0.5).sum()
+    np.testing.assert_allclose(dagger.policy(state)[options], prior, rtol=1e-6)
+    assert dagger.fit_policy() == 0.0, "no labels: nothing to imitate"
+    liked = int(options[np.argmin(q_task)])
+    dagger.encourage(state, liked)
+    dagger.encourage(state, liked)
+    dagger.discourage(state, liked)  # a veto withdraws one label: n_D = 1
+    assert dagger.sample_weights()[state, liked] == 1.0
+    assert dagger.sample_weights().sum() == 1.0
+    # one label, g = 0: L = -log pi(liked | s) under the prior
+    assert dagger.imitation_loss().item() == pytest.approx(-np.log(prior[np.argmin(q_task)]))
+    assert dagger.greedy(state) == liked, "fitted on D, the novice takes the label"
+    assert dagger.agent.commands.n_commands == 0, "a label is not a reward for HG-DAgger"
+
+
+def test_deep_iwr_weighs_the_two_sample_sets_by_share(setup: Setup) -> None:
+    base = setup.learner
+    assert isinstance(base, DeepLearner)
+    iwr = DeepIWRLearner(base.agent, base.encoded_model(), seed=0, share=0.75)
+    state = setup.model.start
+    own, commanded = step(setup, state), int(np.flatnonzero(setup.model.mask[state])[-1])
+    iwr.update(own)  # the robot's own option, in the session
+    iwr.encourage(state, commanded)
+    iwr.update(own._replace(action=commanded))  # the person's, when it runs
+    expected = np.zeros(setup.model.mask.shape)
+    expected[state, own.action] = 0.25 * 1 / 1  # (1 - share) n_nI / |D_nI|
+    expected[state, commanded] = 0.75 * 1 / 1  # share n_I / |D_I|
+    np.testing.assert_allclose(iwr.sample_weights(), expected)
+    assert iwr.greedy(state) == commanded
+    iwr.end_training_session()
+    iwr.update(own)
+    np.testing.assert_allclose(iwr.sample_weights(), expected)  # no robot samples after it
 
 
 def test_a_tiny_grid_with_a_deep_method(tmp_path: Path) -> None:

@@ -71,6 +71,8 @@ replay of the feedback it has received:
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -320,7 +322,81 @@ class DeepTamerLearner(TrainingSession, DeepPeer):
         return self.weight * float(self.h_values()[t.state, t.action])
 
 
-class DeepCoachLearner(SoftmaxPeer):
+class PriorPolicyPeer(SoftmaxPeer):
+    """A softmax peer whose policy is a task prior times a learned correction,
+    ``pi(a|s) ∝ exp(Q_T(s,a) / T + g_theta(s,a))``: with no feedback, or from trained weights
+    (``deep_pretrained``), it acts on the task; what the person says moves ``g_theta`` only
+    (its last layer at zero: ``g = 0`` before any feedback). Subclasses say how ``g_theta``
+    learns (:meth:`fit_policy`): Deep COACH by feedback as the advantage, deep HG-DAgger and
+    deep IWR by imitating the interventions.
+
+    :param temperature: ``T`` of the task critic's prior ``exp(Q_T / T)``.
+    :param learning_rate: step size of ``g_theta``'s optimiser.
+    :param gradient_steps: steps on the feedback data after it changes.
+    :param optimizer: makes ``g_theta``'s optimiser from its parameters and ``lr``.
+    """
+
+    def __init__(
+        self,
+        agent: SMDPDQN,
+        encoded: EncodedModel,
+        epsilon: float,
+        seed: int,
+        *,
+        temperature: float,
+        learning_rate: float,
+        gradient_steps: int,
+        optimizer: Callable[..., th.optim.Optimizer],
+    ) -> None:
+        super().__init__(agent, encoded, epsilon, seed)
+        if temperature <= 0 or learning_rate <= 0 or gradient_steps < 1:
+            raise ValueError(
+                "need temperature > 0, learning_rate > 0 and gradient_steps >= 1; got "
+                f"{temperature}, {learning_rate}, {gradient_steps}"
+            )
+        self.temperature = temperature
+        self.gradient_steps = gradient_steps
+        self.policy_net = seeded_net(agent, seed)
+        self.pi_optimizer = optimizer(self.policy_net.parameters(), lr=learning_rate)
+        self.pi_rng = np.random.default_rng([seed, 2])
+        self._pending = False
+        self._g: np.ndarray | None = None
+
+    def g_values(self) -> np.ndarray:
+        """``g_theta`` of every (state, option), fitted first when the data changed, cached
+        until it next changes."""
+        if self._pending:
+            self.fit_policy()
+            self._pending = False
+            self._g = None
+        if self._g is None:
+            self.policy_net.eval()
+            with th.no_grad():
+                values = self.policy_net(self._batch).numpy().astype(np.float64)
+            self._g = np.take_along_axis(values, self.slots, 1)
+        return self._g
+
+    def scores(self, state: int) -> np.ndarray:
+        """The logits ``Q_T / T + g_theta``: the greedy choice is ``argmax pi``."""
+        return self._q_values()[0][state] / self.temperature + self.g_values()[state]
+
+    def log_policy(self, states: th.Tensor) -> th.Tensor:
+        """``log pi(.|s)`` of ``states`` over their model options, differentiable in
+        ``theta`` (inapplicable options at ``-1e9``, not ``-inf``: ``exp`` gives 0, and no
+        ``inf * 0`` reaches the gradient)."""
+        q_task = th.as_tensor(self._q_values()[0] / self.temperature, dtype=th.float32)
+        obs = {key: value[states] for key, value in self._batch.items()}
+        slots = th.as_tensor(self.slots)[states].long()
+        logits = q_task[states] + th.gather(self.policy_net(obs), 1, slots)
+        mask = th.as_tensor(self.mask)[states]
+        return th.log_softmax(logits.masked_fill(~mask, -1e9), dim=1)
+
+    def fit_policy(self) -> float:
+        """Step ``g_theta`` on the data it learns from; returns the last loss."""
+        raise NotImplementedError
+
+
+class DeepCoachLearner(PriorPolicyPeer):
     """Deep COACH: ``pi ∝ exp(Q_T / T + g_theta)``, ``g_theta`` stepped by feedback as the
     advantage.
 
@@ -348,47 +424,26 @@ class DeepCoachLearner(SoftmaxPeer):
         buffer_size: int = 10_000,
         max_ratio: float = 10.0,
     ) -> None:
-        super().__init__(agent, encoded, epsilon, seed)
+        super().__init__(
+            agent,
+            encoded,
+            epsilon,
+            seed,
+            temperature=temperature,
+            learning_rate=learning_rate,
+            gradient_steps=gradient_steps,
+            optimizer=th.optim.SGD,
+        )
         _check_replay(learning_rate, gradient_steps, batch_size, buffer_size)
-        if temperature <= 0 or max_ratio <= 0 or entropy < 0:
-            raise ValueError(
-                "need temperature > 0, max_ratio > 0 and entropy >= 0; got "
-                f"{temperature}, {max_ratio}, {entropy}"
-            )
-        self.temperature = temperature
-        self.gradient_steps = gradient_steps
+        if max_ratio <= 0 or entropy < 0:
+            raise ValueError(f"need max_ratio > 0 and entropy >= 0; got {max_ratio}, {entropy}")
         self.batch_size = batch_size
         self.buffer_size = buffer_size
         self.entropy = entropy
         self.max_ratio = max_ratio
-        self.policy_net = seeded_net(agent, seed)
-        self.pi_optimizer = th.optim.SGD(self.policy_net.parameters(), lr=learning_rate)
-        self.pi_rng = np.random.default_rng([seed, 2])
         self.replay: list[tuple[int, int, float, float]] = []
         """The feedback replay: events ``(state, option, f, pi_old(option|state))``."""
-        self._pending = False
-        self._g: np.ndarray | None = None
 
-    # --- the policy ----------------------------------------------------------------------
-    def g_values(self) -> np.ndarray:
-        """``g_theta`` of every (state, option), fitted first when new events arrived, cached
-        until the next ones."""
-        if self._pending:
-            self.fit_policy()
-            self._pending = False
-            self._g = None
-        if self._g is None:
-            self.policy_net.eval()
-            with th.no_grad():
-                values = self.policy_net(self._batch).numpy().astype(np.float64)
-            self._g = np.take_along_axis(values, self.slots, 1)
-        return self._g
-
-    def scores(self, state: int) -> np.ndarray:
-        """The logits ``Q_T / T + g_theta``: the greedy choice is ``argmax pi``."""
-        return self._q_values()[0][state] / self.temperature + self.g_values()[state]
-
-    # --- learning ------------------------------------------------------------------------
     def feedback(self, state: int, action: int, signal: float) -> None:
         """A command (``f = +1``) or a veto (``f = -1``) of ``action`` in ``state``: one event
         into the replay, with ``pi_old``; the policy is fitted before the next choice."""
@@ -400,23 +455,17 @@ class DeepCoachLearner(SoftmaxPeer):
         """``gradient_steps`` SGD steps on ``-mean_j [f_j min(pi(a_j|s_j) / pi_old_j,
         max_ratio) + beta H_j]`` over minibatches of the replay; returns the last loss."""
         events = np.array(self.replay, dtype=np.float64).reshape(-1, 4)
-        q_task = th.as_tensor(self._q_values()[0] / self.temperature, dtype=th.float32)
-        options = th.as_tensor(self.mask)
         loss = th.zeros(())
         self.policy_net.train()
         for _ in range(self.gradient_steps):
             rows = events[self.pi_rng.integers(len(events), size=min(self.batch_size, len(events)))]
             states = th.as_tensor(rows[:, 0].astype(int))
-            obs = {key: value[states] for key, value in self._batch.items()}
-            slots = th.as_tensor(self.slots)[states].long()
-            logits = q_task[states] + th.gather(self.policy_net(obs), 1, slots)
-            # inapplicable options at -1e9, not -inf: exp gives 0, and no inf * 0 in the gradient
-            mask = options[states]
-            log_pi = th.log_softmax(logits.masked_fill(~mask, -1e9), dim=1)
+            log_pi = self.log_policy(states)
             chosen = log_pi[th.arange(len(rows)), th.as_tensor(rows[:, 1].astype(int))]
             log_pi_old = th.as_tensor(np.log(np.maximum(rows[:, 3], 1e-12)), dtype=th.float32)
             ratio = (chosen - log_pi_old).exp().clamp(max=self.max_ratio)
             signal = th.as_tensor(rows[:, 2], dtype=th.float32)
+            mask = th.as_tensor(self.mask)[states]
             entropy = -(log_pi.exp() * log_pi.masked_fill(~mask, 0.0)).sum(dim=1)
             # ascend f * pi/pi_old * grad log pi + beta grad H: descend its negative
             loss = -(signal * ratio + self.entropy * entropy).mean()
@@ -424,3 +473,150 @@ class DeepCoachLearner(SoftmaxPeer):
             loss.backward()
             self.pi_optimizer.step()
         return float(loss.item())
+
+
+class DeepImitationPeer(PriorPolicyPeer):
+    """Deep HG-DAgger and deep IWR: ``g_theta`` is fitted by their supervised loss on the
+    intervention data, ``L = -sum_{s,a} w(s,a) log pi(a|s) / sum w`` (the sample weights
+    :meth:`sample_weights`: HG-DAgger's aggregated labels, IWR's re-weighted sets), by
+    ``gradient_steps`` Adam steps on the whole data set (one row per weighted state; a map has
+    at most a few hundred) whenever it changed.
+
+    The papers' novice is ``pi_theta`` alone; **choice** (as Deep COACH here): its logits add
+    to the task prior ``Q_T / T``, so where the person never spoke the learned correction is
+    what the network generalises from where they did, and with no data the agent acts on the
+    task.
+    """
+
+    def __init__(
+        self,
+        agent: SMDPDQN,
+        encoded: EncodedModel,
+        epsilon: float = 0.3,
+        seed: int = 0,
+        *,
+        temperature: float = 0.02,
+        learning_rate: float = 1e-2,
+        gradient_steps: int = 8,
+    ) -> None:
+        super().__init__(
+            agent,
+            encoded,
+            epsilon,
+            seed,
+            temperature=temperature,
+            learning_rate=learning_rate,
+            gradient_steps=gradient_steps,
+            optimizer=th.optim.Adam,
+        )
+
+    def sample_weights(self) -> np.ndarray:
+        """``w(s, a) >= 0`` of every (state, model option): the data ``g_theta`` imitates."""
+        raise NotImplementedError
+
+    def imitation_loss(self) -> th.Tensor:
+        """``-sum w log pi / sum w`` over the states with data (0 with none)."""
+        weights = self.sample_weights()
+        states = np.flatnonzero(weights.sum(axis=1) > 0)
+        if not len(states):
+            return th.zeros((), requires_grad=True)
+        w = th.as_tensor(weights[states], dtype=th.float32)
+        log_pi = self.log_policy(th.as_tensor(states))
+        return -(w * log_pi.masked_fill(w == 0, 0.0)).sum() / w.sum()
+
+    def fit_policy(self) -> float:
+        """``gradient_steps`` Adam steps on :meth:`imitation_loss`; returns the last loss."""
+        loss = th.zeros(())
+        self.policy_net.train()
+        for _ in range(self.gradient_steps):
+            loss = self.imitation_loss()
+            self.pi_optimizer.zero_grad()
+            loss.backward()
+            self.pi_optimizer.step()
+        return float(loss.item())
+
+
+class DeepHGDaggerLearner(DeepImitationPeer):
+    """Deep HG-DAgger: ``pi_theta`` trained on the aggregated expert labels,
+    ``pi_N = argmin_pi sum_{(s, a) in D} -log pi(a | s)`` (Kelly et al. 2019), with ``D``'s
+    labels the bias table's net counts ``n_D = max(Delta, 0)`` as in the tabular
+    :class:`algos.peers.hg_dagger.HGDaggerLearner` (a veto withdraws a label)."""
+
+    def feedback(self, state: int, action: int, signal: float) -> None:
+        """A command changed the labels: refit before the next choice."""
+        self._pending = True
+
+    def sample_weights(self) -> np.ndarray:
+        """``n_D(s, a) = max(Delta(s, a), 0)``: each label weighs one sample."""
+        return np.maximum(self.bias.counts, 0).astype(np.float64)
+
+
+class DeepIWRLearner(DeepImitationPeer):
+    """Deep IWR (Mandlekar et al. 2020): ``pi_theta`` trained on the intervention samples
+    ``D_I`` and the robot's own samples of the session ``D_nI``, each set carrying a fixed share
+    of the loss, ``w(s,a) = share n_I(s,a)/|D_I| + (1 - share) n_nI(s,a)/|D_nI|`` (the tabular
+    :class:`algos.peers.iwr.IWRLearner`'s ``W``). A commanded option is an intervention sample
+    when it runs; any other option executed in the session is the robot's.
+
+    :param share: the share of the loss the intervention samples carry, in (0, 1].
+    """
+
+    def __init__(
+        self,
+        agent: SMDPDQN,
+        encoded: EncodedModel,
+        epsilon: float = 0.3,
+        seed: int = 0,
+        *,
+        share: float = 0.5,
+        temperature: float = 0.02,
+        learning_rate: float = 1e-2,
+        gradient_steps: int = 8,
+    ) -> None:
+        super().__init__(
+            agent,
+            encoded,
+            epsilon,
+            seed,
+            temperature=temperature,
+            learning_rate=learning_rate,
+            gradient_steps=gradient_steps,
+        )
+        if not 0 < share <= 1:
+            raise ValueError(f"share must be in (0, 1], got {share}")
+        self.share = share
+        self.n_intervention = np.zeros(self.mask.shape, dtype=np.int64)
+        self.n_robot = np.zeros(self.mask.shape, dtype=np.int64)
+        self.in_session = True
+        self._commanded: set[tuple[int, int]] = set()
+
+    def end_training_session(self) -> None:
+        """The person stops watching: no more non-intervention samples."""
+        self.in_session = False
+
+    def feedback(self, state: int, action: int, signal: float) -> None:
+        """An encourage marks its option as the person's when it runs (a veto runs nothing)."""
+        if signal > 0:
+            self._commanded.add((state, action))
+
+    def sample_weights(self) -> np.ndarray:
+        """IWR's ``w``: each set's counts over its size, weighted by ``share``."""
+        w = np.zeros(self.mask.shape)
+        total_i, total_r = int(self.n_intervention.sum()), int(self.n_robot.sum())
+        if total_i:
+            w += self.share * self.n_intervention / total_i
+        if total_r:
+            w += (1.0 - self.share) * self.n_robot / total_r
+        return w
+
+    def update(self, t: Transition) -> float:
+        """Record the executed option in ``D_I`` or (in the session) ``D_nI``, refit before the
+        next choice, and train the agent on it; returns 0 (no advice reward)."""
+        if (t.state, t.action) in self._commanded:
+            self._commanded.discard((t.state, t.action))
+            self.n_intervention[t.state, t.action] += 1
+            self._pending = True
+        elif self.in_session:
+            self.n_robot[t.state, t.action] += 1
+            self._pending = True
+        return super().update(t)
