@@ -17,9 +17,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from algos.bias import BiasTable
-from algos.bounds import UserRewardBounds, masked_max
-from algos.value_iteration import greedy_rollout, q_values, task_q_values
-from envs.smdp import OptionModel
+from algos.bounds import UserRewardBounds
+from envs.smdp import OptionModel, masked_max
+from envs.smdp_values import greedy_rollout, q_values, task_q_values
 
 SATURATED = 1e9
 """Raw user reward magnitude that the clamp always cuts to a bound (``commands=None``)."""
@@ -66,7 +66,7 @@ def disliked_ceiling(
     """Share of executed options that ``disliked`` marks along the greedy routes of the exact
     composite optimum (``r_T + r_U``, :func:`rule_user_reward`) from ``starts`` (default:
     the model's start), pooled over the routes. Ties go to the lowest option index, as in
-    every greedy rollout (``algos.value_iteration.greedy_rollout``)."""
+    every greedy rollout (``envs.smdp_values.greedy_rollout``)."""
     reward = model.task_reward(gamma) + rule_user_reward(
         model, disliked, gamma, bounds, beta, commands
     )

@@ -22,16 +22,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-import numpy as np
-
 ArrayT = TypeVar("ArrayT", bound=Any)
-
-
-def masked_max(q: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Max of ``q`` over applicable actions (last axis); 0 where no action applies (terminal)."""
-    masked = np.where(mask, q, -np.inf)
-    best = masked.max(axis=-1)
-    return np.where(mask.any(axis=-1), best, 0.0)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 The theorem (``theory.md`` sections 4 and 4a) says the composite-optimal policy keeps at
 least ``1 - lam / kappa`` of the task value from every start, for *every* user reward in
 the box ``[l(s, a), u(s, a)]``, once ``H >= H_w``. This module checks it at exact values,
-in each state's own value scale (:class:`algos.value_iteration.ScaledTask`: the bounds and
+in each state's own value scale (:class:`envs.smdp_values.ScaledTask`: the bounds and
 the kept fraction are homogeneous in ``V_T``, so nothing depends on how small the values
 are): ``Q_T`` and the composite-optimal policy by policy iteration (sparse linear solves),
 and an adversary that picks, per option, the corner ``l`` or ``u`` of the box: every corner
@@ -26,15 +26,15 @@ from typing import Literal
 
 import numpy as np
 
-from algos.bounds import UserRewardBounds, masked_max
-from algos.value_iteration import (
+from algos.bounds import UserRewardBounds
+from envs.smdp import OptionModel, masked_max
+from envs.smdp_values import (
     optimal_scaled_policy,
     scaled_task,
     task_optimal,
     uncovered_states,
     weighted_horizon,
 )
-from envs.smdp import OptionModel
 
 BIG = 1e9
 """Raw user reward magnitude that the clamp always cuts to a corner of the box."""
@@ -77,7 +77,7 @@ class Certificate:
     ``horizon_ok``, and every corner of a model that size is not evaluated)."""
     uncovered: tuple[int, ...] = ()
     """Non-goal states with optimal task value 0 (no option applies, or the goal is out of
-    reach): nothing is kept or claimed there (:func:`algos.value_iteration.uncovered_states`)."""
+    reach): nothing is kept or claimed there (:func:`envs.smdp_values.uncovered_states`)."""
 
     @property
     def exhaustive(self) -> bool:

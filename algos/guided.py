@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from algos.learner import Feedback, Learner
-from algos.tabular import Transition
+from algos.transition import Transition
 from envs.command_log import CommandLog, CommandRecord
 from envs.commands import Command, CommandError, Discourage, Joystick, Subgoal, parse_option
 from envs.joystick_users import steer

@@ -10,7 +10,7 @@ safe (never below the true ``H_w``) with deterministic outcomes:
   simple path (a cycle only adds duration), so it makes at most ``n_states - 1`` decisions,
   and ``H_w`` is that count; the number of via points is known before any step;
 * once the learned model covers the mask (``refine``), it is the true model (one outcome per
-  option, the one observed) and ``H`` is :func:`~algos.value_iteration.weighted_horizon` of
+  option, the one observed) and ``H`` is :func:`~envs.smdp_values.weighted_horizon` of
   it, the exact ``H_w``; it is computed once.
 
 An estimate from a partial model is not used: an option never tried may be a shortcut that
@@ -29,10 +29,11 @@ from dataclasses import replace
 import numpy as np
 
 from algos.planning import LearnedOptionModel
-from algos.tabular import SMDPQLearner, Transition
+from algos.tabular import SMDPQLearner
+from algos.transition import Transition
 from algos.user_reward import TabularUserReward
-from algos.value_iteration import weighted_horizon
 from envs.smdp import OptionModel, Outcomes
+from envs.smdp_values import weighted_horizon
 
 
 def fallback_horizon(n_states: int) -> float:

@@ -23,7 +23,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from algos.bias import BiasTable
-from algos.tabular import Transition
+from algos.transition import Transition
 
 
 @runtime_checkable
@@ -51,7 +51,7 @@ class Learner(Protocol):
 def policy_table(learner: Learner) -> np.ndarray:
     """A one-hot ``(n_states, n_actions)`` table whose masked argmax is ``learner.greedy``.
 
-    :func:`algos.value_iteration.greedy_rollout` follows the argmax of a table, so this
+    :func:`envs.smdp_values.greedy_rollout` follows the argmax of a table, so this
     turns any learner's greedy policy into a rollout without knowing its internals.
     """
     table = np.zeros(learner.mask.shape)

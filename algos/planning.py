@@ -56,7 +56,7 @@ from typing import Protocol
 import numpy as np
 
 from algos.bias import BiasTable
-from algos.tabular import Transition
+from algos.transition import Transition
 
 
 @dataclass

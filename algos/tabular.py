@@ -16,33 +16,17 @@ seeded run reproduces its tables bit for bit.
 from __future__ import annotations
 
 import hashlib
-from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from algos.bias import BiasTable
-from algos.bounds import masked_max
+from algos.learner import ValueTables
+from algos.planning import LearnedOptionModel, PrioritizedSweeping
+from algos.transition import Transition
 from algos.user_reward import TabularUserReward
 from envs.sampling import uniform_choice
-
-if TYPE_CHECKING:  # algos.learner and algos.planning import Transition from here
-    from algos.learner import ValueTables
-    from algos.planning import LearnedOptionModel, PrioritizedSweeping
-
-
-class Transition(NamedTuple):
-    """One executed option, as the learners consume it."""
-
-    state: int
-    action: int
-    reward: float
-    """Task reward of the option, arriving when it ends (worth ``gamma ** tau * reward``)."""
-    duration: float
-    """``tau``: the option's duration; the discount is ``gamma ** tau``."""
-    next_state: int
-    next_mask: np.ndarray
-    terminated: bool
+from envs.smdp import masked_max
 
 
 class MaskedEpsilonGreedy:
@@ -108,8 +92,6 @@ class MaskedEpsilonGreedy:
     def enable_planning(self, budget: int, threshold: float = 1e-7) -> None:
         """Plan ``budget`` backups per executed option by prioritised sweeping over a model
         learned from this learner's transitions (:mod:`algos.planning`); 0: no planning."""
-        from algos.planning import PrioritizedSweeping
-
         if budget < 0:
             raise ValueError(f"planning must be >= 0 backups per option, got {budget}")
         self.planner = (
@@ -277,8 +259,6 @@ class SMDPQLearner(MaskedEpsilonGreedy):
         self.bias.discourage(state, action)
 
     def tables(self) -> ValueTables:
-        from algos.learner import ValueTables
-
         r_user = (
             np.zeros(self.mask.shape)
             if self.user_reward is None

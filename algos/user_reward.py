@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from algos.bias import BiasTable
-from algos.bounds import UserRewardBounds, masked_max
+from algos.bounds import UserRewardBounds
+from envs.smdp import masked_max
 
 
 class TabularUserReward:

@@ -11,7 +11,7 @@ a :class:`envs.navigation.ViaPointNavEnv` (``envs.world``). What it observes is 
   only take one option there: a policy through a door retries it (and loops when shut).
 
 Every ``every`` options the greedy policy (on ``Q_T``) is valued exactly on the world's
-exact model (``algos.value_iteration.policy_values``), so the curve is the truth, not an
+exact model (``envs.smdp_values.policy_values``), so the curve is the truth, not an
 estimate from episodes.
 """
 
@@ -21,9 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from algos.tabular import SMDPQLearner, Transition, best_option
-from algos.value_iteration import policy_values
+from algos.tabular import SMDPQLearner, best_option
+from algos.transition import Transition
 from envs.navigation import ViaPointNavEnv
+from envs.smdp_values import policy_values
 from envs.world import WorldModel, expected_durations
 
 

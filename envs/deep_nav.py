@@ -20,12 +20,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from algos.value_iteration import scaled_task, shortest_durations
 from envs.maps import GridMap, wall_distance
 from envs.navigation import no_option_reason, resolve_map
 from envs.path_features import PATH_FEATURES, option_path_features
 from envs.sampling import uniform_choice
 from envs.smdp import PRIMITIVES, OptionModel, build_option_model
+from envs.smdp_values import scaled_task, shortest_durations
 from envs.world import World, WorldSettings, check_world
 
 GRID_CHANNELS: tuple[str, ...] = ("obstacle", "via_point", "robot", "goal", "phase")

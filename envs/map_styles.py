@@ -861,7 +861,7 @@ safe at clearance 1.0 (and never sits on one)."""
 
 def _route_cells(gmap: GridMap, model: OptionModel, gamma: float = 0.99) -> np.ndarray:
     """The cells along the task-optimal option route from ``start``, in order."""
-    from algos.value_iteration import greedy_rollout, task_q_values
+    from envs.smdp_values import greedy_rollout, task_q_values
 
     rollout = greedy_rollout(model, task_q_values(model, gamma), model.start, gamma)
     pieces = [

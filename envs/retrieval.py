@@ -134,7 +134,7 @@ class TaskModel:
 
     def option_model(self) -> OptionModel:
         """The task SMDP as an :class:`~envs.smdp.OptionModel` (states ``via/phase``), for
-        exact values, ``W`` and ``H_w`` (:mod:`algos.value_iteration`)."""
+        exact values, ``W`` and ``H_w`` (:mod:`envs.smdp_values`)."""
         return OptionModel(
             state_names=tuple(self.state_name(s) for s in range(self.n_states)),
             mask=self.mask,

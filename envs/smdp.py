@@ -8,7 +8,7 @@ An option may have several *outcomes* (probability, next state, duration): a pic
 fails and returns the task to searching, a search that must be repeated. The planned
 navigation model is the one-outcome case; :attr:`OptionModel.outcome_table` gives every
 model in the outcome form, so value iteration, ``W``, ``H_w`` and policy evaluation
-(:mod:`algos.value_iteration`) have one code path for both.
+(:mod:`envs.smdp_values`) have one code path for both.
 """
 
 from __future__ import annotations
@@ -27,6 +27,13 @@ from envs.maps import GridMap, MapError
 from envs.supervisor import SafetySupervisor
 
 PRIMITIVES: tuple[str, ...] = ("harmonic", "line")
+
+
+def masked_max(q: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Max of ``q`` over applicable actions (last axis); 0 where no action applies (terminal)."""
+    masked = np.where(mask, q, -np.inf)
+    best = masked.max(axis=-1)
+    return np.where(mask.any(axis=-1), best, 0.0)
 
 
 def path_length(path: np.ndarray) -> float:

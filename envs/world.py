@@ -36,9 +36,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy import ndimage
 
-from algos.value_iteration import scaled_task
 from envs.maps import GridMap
 from envs.smdp import OptionModel, Outcomes
+from envs.smdp_values import scaled_task
 from envs.supervisor import SafetySupervisor, densify, round_cells
 
 PLANS: tuple[str, ...] = ("floor", "true_expected")
@@ -296,7 +296,7 @@ class WorldModel:
     0 unknown, door 1 seen shut), so a door stays shut for the whole episode: knowledge is
     part of the state, and an unknown door is shut with ``door_shut_p`` whatever else is
     known (doors are independent). The goal is one state whatever is known. ``model`` is an
-    :class:`envs.smdp.OptionModel` with outcomes, so ``algos.value_iteration`` solves it.
+    :class:`envs.smdp.OptionModel` with outcomes, so ``envs.smdp_values`` solves it.
     """
 
     world: World

@@ -14,7 +14,8 @@ import time
 
 import numpy as np
 
-from algos.tabular import SMDPQLearner, Transition
+from algos.tabular import SMDPQLearner
+from algos.transition import Transition
 
 
 def cost_per_new_outcome(n_states: int, seed: int = 0, planning: int = 30) -> tuple[int, float]:

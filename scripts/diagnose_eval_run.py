@@ -24,8 +24,8 @@ import json
 import numpy as np
 
 from algos.learner import GuidedLearner, policy_table
-from algos.value_iteration import greedy_rollout, q_values
 from envs.smdp import OptionModel
+from envs.smdp_values import greedy_rollout, q_values
 from ugrl.evaluation import load_eval_config, run_traced
 
 

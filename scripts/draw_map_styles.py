@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from algos.value_iteration import greedy_rollout, task_q_values
 from envs.map_styles import STYLES, generate_styled_map
 from envs.maps import bfs_distances
 from envs.rendering import render_rgb
 from envs.smdp import build_option_model
+from envs.smdp_values import greedy_rollout, task_q_values
 from ugrl.experiments.common import write_png
 
 GAMMA = 0.99

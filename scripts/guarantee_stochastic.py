@@ -26,10 +26,10 @@ import numpy as np
 
 from algos.bounds import UserRewardBounds
 from algos.certify import certify
-from algos.value_iteration import task_horizon, task_q_values, uncovered_states, weighted_horizon
 from envs.random_smdp import random_model
 from envs.retrieval import PICKUP_FAIL_P, SEARCH_FAIL_P, build_task_model
 from envs.smdp import OptionModel
+from envs.smdp_values import task_horizon, task_q_values, uncovered_states, weighted_horizon
 from ugrl.cli import CONFIG_DIR
 from ugrl.config import UserRewardConfig
 from ugrl.experiments.common import resolve_map, write_json

@@ -13,10 +13,10 @@ import argparse
 from importlib import resources
 from pathlib import Path
 
-from algos.value_iteration import greedy_rollout, task_q_values
 from envs.maps import bfs_distances, load_map
 from envs.rendering import render_rgb
 from envs.smdp import build_option_model
+from envs.smdp_values import greedy_rollout, task_q_values
 from ugrl.experiments.common import write_png
 
 GAMMA = 0.99

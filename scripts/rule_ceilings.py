@@ -22,10 +22,10 @@ import numpy as np
 
 from algos.adherence import disliked_ceiling, disliked_fraction, rule_user_reward
 from algos.bounds import UserRewardBounds
-from algos.value_iteration import greedy_rollout, q_values, task_q_values, weighted_horizon
 from envs.maps import GridMap, bundled_map, load_map
 from envs.rule_users import KeepClear, PreferPrimitive, Rule, disliked_table
 from envs.smdp import OptionModel, build_option_model
+from envs.smdp_values import greedy_rollout, q_values, task_q_values, weighted_horizon
 
 RULES: dict[str, Rule] = {
     "keep_clear 3": KeepClear(3.0),

@@ -17,11 +17,11 @@ import time
 from importlib import resources
 from pathlib import Path
 
-from algos.value_iteration import shortest_durations, weighted_horizon
 from envs.map_styles import STYLES, generate_world_map
 from envs.maps import GridMap, load_map
 from envs.rendering import render_rgb
 from envs.smdp import build_option_model
+from envs.smdp_values import shortest_durations, weighted_horizon
 from envs.world import World, WorldSettings
 from ugrl.experiments.common import write_png
 

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from algos.value_iteration import greedy_rollout, scaled_task
 from envs.maps import GridMap, load_map, save_map
 from envs.smdp import build_option_model
+from envs.smdp_values import greedy_rollout, scaled_task
 from envs.supervisor import round_cells
 
 HANDMADE = Path(__file__).resolve().parents[1] / "envs" / "maps" / "handmade"

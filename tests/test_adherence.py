@@ -10,10 +10,10 @@ import pytest
 
 from algos.adherence import disliked_ceiling, disliked_fraction, rule_user_reward
 from algos.bounds import UserRewardBounds
-from algos.value_iteration import policy_values, weighted_horizon
 from envs.random_smdp import random_model
 from envs.rule_users import AvoidZone, disliked_table
 from envs.smdp import OptionModel
+from envs.smdp_values import policy_values, weighted_horizon
 from tests.test_rule_users import TINY
 
 GAMMA = 0.95

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from algos.bounds import UserRewardBounds, masked_max
+from algos.bounds import UserRewardBounds
+from envs.smdp import masked_max
 
 
 def test_upper_and_lower_formulas() -> None:

@@ -16,14 +16,15 @@ import pytest
 import torch as th
 
 from algos.bias import BiasTable
-from algos.bounds import UserRewardBounds, masked_max
+from algos.bounds import UserRewardBounds
 from algos.deep.value_iteration import GraphValueIteration
-from algos.tabular import SMDPQLearner, Transition
+from algos.tabular import SMDPQLearner
+from algos.transition import Transition
 from algos.user_reward import TabularUserReward
-from algos.value_iteration import greedy_rollout, task_q_values, weighted_horizon
 from envs.deep_nav import DeepNavEnv
 from envs.maps import GridMap, parse_map
-from envs.smdp import OptionModel, build_option_model
+from envs.smdp import OptionModel, build_option_model, masked_max
+from envs.smdp_values import greedy_rollout, task_q_values, weighted_horizon
 
 SMALL, LARGE = 0.75, 0.99
 LAM, KAPPA = 0.3, 0.6

@@ -7,7 +7,7 @@ import pytest
 
 from algos.deep.learner import DeepLearner
 from algos.learner import GuidedLearner
-from algos.tabular import Transition
+from algos.transition import Transition
 from envs.users import NoUser
 from tests.conftest import config_path
 from ugrl.cli import main

@@ -16,7 +16,7 @@ from algos.deep.peers import (
     DeepTamerLearner,
 )
 from algos.peers.tamer import credit_weights
-from algos.tabular import Transition
+from algos.transition import Transition
 from tests.conftest import config_path
 from ugrl.config import ConfigError, load_config, with_learner
 from ugrl.deep.learner import start_from, trained_agent

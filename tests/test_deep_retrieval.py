@@ -12,11 +12,12 @@ from gymnasium.utils.env_checker import check_env
 
 from algos.deep.learner import DeepLearner
 from algos.learner import GuidedLearner
-from algos.tabular import SMDPQLearner, Transition
-from algos.value_iteration import greedy_rollout
+from algos.tabular import SMDPQLearner
+from algos.transition import Transition
 from envs.deep_nav import SLOT_FEATURES
 from envs.deep_retrieval import PICKUP, SEARCH, DeepRetrievalEnv
 from envs.retrieval import CARRY, FOUND, SEEK, RetrievalEnv
+from envs.smdp_values import greedy_rollout
 from ugrl.config import ConfigError, RunConfig, with_learner
 from ugrl.experiments.retrieval import RetrievalExperiment, learn_task_model, task_learner
 

@@ -9,9 +9,9 @@ import pytest
 import torch as th
 
 from algos.deep.value_iteration import NO_ROUTE, GraphValueIteration, shortest_codes
-from algos.value_iteration import task_q_values
 from envs.deep_nav import DeepNavEnv
 from envs.maps import generate_map
+from envs.smdp_values import task_q_values
 
 GAMMA = 0.99
 

@@ -5,10 +5,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from algos.bias import BiasTable
-from algos.bounds import UserRewardBounds, masked_max
+from algos.bounds import UserRewardBounds
 from algos.user_reward import TabularUserReward
-from algos.value_iteration import greedy_rollout, q_values, task_horizon, task_q_values
-from envs.smdp import OptionModel
+from envs.smdp import OptionModel, masked_max
+from envs.smdp_values import greedy_rollout, q_values, task_horizon, task_q_values
 from tests.strategies import command_sequences, make_model, option_models
 
 
@@ -179,7 +179,8 @@ def test_the_planning_learner_keeps_guaranteed_task_value(
     """The same theorem for the learner itself with planning (``algos.planning``): it has
     executed every option once, planned to convergence through its own update (the clamp from
     its current ``Q_T``), and its composite-greedy policy keeps the guaranteed value."""
-    from algos.tabular import SMDPQLearner, Transition
+    from algos.tabular import SMDPQLearner
+    from algos.transition import Transition
 
     lam_frac, kappa, gamma, beta = p
     lam = lam_frac * kappa * 0.95

@@ -17,19 +17,20 @@ import pytest
 import torch
 
 from algos.bias import BiasTable
-from algos.bounds import UserRewardBounds, masked_max
+from algos.bounds import UserRewardBounds
 from algos.certify import UserRewardFn, certify
-from algos.tabular import SMDPQLearner, Transition
+from algos.tabular import SMDPQLearner
+from algos.transition import Transition
 from algos.user_reward import TabularUserReward
-from algos.value_iteration import (
+from envs.random_smdp import random_model
+from envs.smdp import OptionModel, masked_max, model_from_options
+from envs.smdp_values import (
     policy_values,
     task_q_values,
     uncovered_states,
     w_values,
     weighted_horizon,
 )
-from envs.random_smdp import random_model
-from envs.smdp import OptionModel, model_from_options
 from tests.test_stochastic_smdp import retry_model
 
 

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from algos.value_iteration import greedy_rollout, task_q_values
 from envs.maps import VIA_MIN_WALL_DISTANCE, bfs_distances, load_map
 from envs.smdp import build_option_model
+from envs.smdp_values import greedy_rollout, task_q_values
 
 HANDMADE = Path(str(resources.files("envs") / "maps" / "handmade"))
 FILES = sorted(HANDMADE.glob("*.txt"))

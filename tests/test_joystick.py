@@ -4,11 +4,10 @@ import numpy as np
 import pytest
 
 from algos.bias import BiasTable
-from algos.bounds import UserRewardBounds, masked_max
+from algos.bounds import UserRewardBounds
 from algos.guided import run_episode
 from algos.tabular import SMDPQLearner
 from algos.user_reward import TabularUserReward
-from algos.value_iteration import greedy_rollout, q_values, task_horizon, task_q_values
 from envs.command_log import CommandLog, read_command_log
 from envs.commands import CommandError, Joystick, command_from_dict, command_to_dict
 from envs.joystick_users import (
@@ -18,6 +17,8 @@ from envs.joystick_users import (
     steer,
 )
 from envs.navigation import ViaPointNavEnv
+from envs.smdp import masked_max
+from envs.smdp_values import greedy_rollout, q_values, task_horizon, task_q_values
 from envs.users import Decision
 
 GAMMA = 0.99

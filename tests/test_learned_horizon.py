@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from algos.learned_horizon import LearnedHorizon, LearnedHorizonLearner, fallback_horizon
-from algos.tabular import Transition
-from algos.value_iteration import weighted_horizon
+from algos.transition import Transition
 from envs.smdp import OptionModel
+from envs.smdp_values import weighted_horizon
 from ugrl.config import EnvConfig, LearnerConfig, MapConfig, RunConfig, UserRewardConfig
 from ugrl.evaluation import EvalConfig, run_one
 from ugrl.experiments.common import build_env, build_setup

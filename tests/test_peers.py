@@ -19,8 +19,9 @@ from algos.peers import (
 )
 from algos.peers.bayesian_q import BayesianQ, NormalGammaPrior
 from algos.peers.tamer import Technique, credit_weights
-from algos.tabular import SMDPQLearner, Transition
-from algos.value_iteration import greedy_rollout
+from algos.tabular import SMDPQLearner
+from algos.transition import Transition
+from envs.smdp_values import greedy_rollout
 from ugrl.config import RunConfig
 from ugrl.evaluation import (
     DEEP_METHODS,

@@ -8,10 +8,11 @@ import pytest
 from algos.bias import BiasTable
 from algos.bounds import UserRewardBounds
 from algos.planning import LearnedOptionModel, PrioritizedSweeping
-from algos.tabular import SMDPQLearner, Transition
+from algos.tabular import SMDPQLearner
+from algos.transition import Transition
 from algos.user_reward import TabularUserReward
-from algos.value_iteration import task_q_values
 from envs.smdp import OptionModel
+from envs.smdp_values import task_q_values
 from envs.users import NoUser
 from tests.conftest import config_path
 from tests.strategies import make_model

@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
-from algos.value_iteration import (
+from envs.random_smdp import random_model
+from envs.smdp import OptionModel, Outcomes, model_from_options
+from envs.smdp_values import (
     HorizonError,
     greedy_policy,
     policy_values,
@@ -15,8 +17,6 @@ from algos.value_iteration import (
     w_values,
     weighted_horizon,
 )
-from envs.random_smdp import random_model
-from envs.smdp import OptionModel, Outcomes, model_from_options
 from tests.strategies import option_models
 
 GAMMA = 0.99

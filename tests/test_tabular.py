@@ -4,11 +4,13 @@ import numpy as np
 import pytest
 
 from algos.bias import BiasTable
-from algos.bounds import UserRewardBounds, masked_max
-from algos.tabular import SMDPQLearner, Transition
+from algos.bounds import UserRewardBounds
+from algos.tabular import SMDPQLearner
+from algos.transition import Transition
 from algos.user_reward import TabularUserReward
-from algos.value_iteration import greedy_rollout, task_q_values
 from envs.navigation import ViaPointNavEnv
+from envs.smdp import masked_max
+from envs.smdp_values import greedy_rollout, task_q_values
 from envs.users import NoUser
 from ugrl.config import RunConfig
 from ugrl.experiments.common import build_setup

@@ -21,13 +21,13 @@ from hypothesis import strategies as st
 
 from algos.bounds import UserRewardBounds
 from algos.certify import certify
-from algos.value_iteration import (
+from envs.smdp import OptionModel, model_from_options
+from envs.smdp_values import (
     ScaleError,
     scaled_task,
     task_q_values,
     weighted_horizon,
 )
-from envs.smdp import OptionModel, model_from_options
 from ugrl.cli import main
 
 Option = tuple[str, str, list[tuple[str, float, float]]]

@@ -8,18 +8,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from algos.value_iteration import (
-    scaled_task,
-    shortest_durations,
-    task_q_values,
-    weighted_horizon,
-)
 from algos.world_learning import learn_in_world
 from envs.deep_nav import WORLD_CHANNELS, DeepNavEnv, grid_channels
 from envs.map_styles import generate_styled_map, generate_world_map
 from envs.maps import MapError, format_map, load_map, parse_map
 from envs.navigation import ViaPointNavEnv
 from envs.smdp import build_option_model
+from envs.smdp_values import (
+    scaled_task,
+    shortest_durations,
+    task_q_values,
+    weighted_horizon,
+)
 from envs.supervisor import SafetySupervisor, round_cells
 from envs.world import World, WorldSettings, build_world_model, door_only_warning
 from ugrl.cli import main

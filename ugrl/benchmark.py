@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from algos.tabular import Transition
+from algos.transition import Transition
 from ugrl.config import CONFIG_DIR, RunConfig
 from ugrl.experiments.common import build_setup, write_json
 

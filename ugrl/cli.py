@@ -56,7 +56,7 @@ def _guarantee(args: argparse.Namespace) -> int:
         from ugrl.smdp_guarantee import smdp_guarantee_command
 
         return smdp_guarantee_command(args)
-    from algos.value_iteration import weighted_horizon
+    from envs.smdp_values import weighted_horizon
     from ugrl.experiments.common import build_setup, uncovered_starts
 
     config = load_config(args.config, check_via_points=False)  # listed below, not refused

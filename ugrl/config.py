@@ -16,11 +16,11 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from algos.bounds import UserRewardBounds
-from algos.value_iteration import resolve_horizon
 from envs.files import UnreadableFileError, read_regular
 from envs.plugin_users import load_plugin_user
 from envs.rule_users import RULE_KINDS, AvoidZone, KeepClear, PreferPrimitive, Rule, RuleUser
 from envs.smdp import OptionModel
+from envs.smdp_values import resolve_horizon
 from envs.users import User
 from ugrl.experiments.astro import AstroExperiment
 from ugrl.experiments.retrieval import RetrievalExperiment
@@ -219,7 +219,7 @@ class UserRewardConfig(Section):
 
     def resolve_horizon(self, models: Sequence[OptionModel], gamma: float) -> float:
         """``H`` for an agent acting on ``models``: ``auto`` = their largest ``H_w``; a fixed
-        horizon below it raises :class:`~algos.value_iteration.HorizonError` naming both.
+        horizon below it raises :class:`~envs.smdp_values.HorizonError` naming both.
         An estimated horizon is the tabular learner's (:mod:`algos.learned_horizon`)."""
         if self.estimated:
             raise ValueError(

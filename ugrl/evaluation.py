@@ -69,7 +69,6 @@ from algos.peers import (
 )
 from algos.peers.tamer import Technique
 from algos.tabular import MaskedEpsilonGreedy
-from algos.value_iteration import greedy_rollout
 from envs.simulated_users import (
     AdversarialUser,
     ConflictingUser,
@@ -77,6 +76,7 @@ from envs.simulated_users import (
     NoisyUser,
     SparseUser,
 )
+from envs.smdp_values import greedy_rollout
 from envs.users import ActiveIn, LoopCommander, NoUser, RandomContradictoryUser, User
 from ugrl.config import (
     ConfigError,

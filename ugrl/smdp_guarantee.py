@@ -25,9 +25,9 @@ from pydantic import AllowInfNan, BaseModel, ConfigDict, Field, Strict, Validati
 
 from algos.bounds import UserRewardBounds
 from algos.certify import Certificate, certify
-from algos.value_iteration import weighted_horizon
 from envs.command_log import strict_json
 from envs.smdp import OptionModel, model_from_options
+from envs.smdp_values import weighted_horizon
 from ugrl.config import ConfigError
 from ugrl.files import read_regular_text
 

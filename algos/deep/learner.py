@@ -38,7 +38,8 @@ from stable_baselines3.common.utils import polyak_update
 from algos.bias import BiasTable
 from algos.deep.smdp_dqn import SMDPDQN
 from algos.learner import ValueTables
-from algos.tabular import Transition, best_option
+from algos.tabular import best_option
+from algos.transition import Transition
 from envs.deep_nav import EncodedModel
 from envs.sampling import uniform_choice
 

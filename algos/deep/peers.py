@@ -83,7 +83,8 @@ from algos.deep.reward_net import UserRewardNet
 from algos.deep.smdp_dqn import SMDPDQN
 from algos.peers.advise import log_feedback_policy
 from algos.peers.tamer import TrainingSession
-from algos.tabular import Transition, best_option
+from algos.tabular import best_option
+from algos.transition import Transition
 from envs.deep_nav import EncodedModel
 from envs.sampling import uniform_choice
 

@@ -33,7 +33,7 @@ import numpy as np
 from algos.bias import BiasTable
 from algos.peers.base import TabularPeer
 from algos.peers.bayesian_q import BayesianQ, NormalGammaPrior
-from algos.tabular import Transition
+from algos.transition import Transition
 from envs.sampling import uniform_choice
 
 if TYPE_CHECKING:

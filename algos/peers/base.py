@@ -16,9 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from algos.bias import BiasTable
-from algos.bounds import masked_max
-from algos.tabular import MaskedEpsilonGreedy, Transition
+from algos.tabular import MaskedEpsilonGreedy
+from algos.transition import Transition
 from envs.sampling import uniform_choice
+from envs.smdp import masked_max
 
 
 class TabularPeer(MaskedEpsilonGreedy):

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import log_ndtr
 
-from algos.tabular import Transition
+from algos.transition import Transition
 
 _NODES, _WEIGHTS = np.polynomial.hermite_e.hermegauss(32)
 """Probabilists' Gauss-Hermite rule: ``E_{z~N(0,1)} f(z) ~ sum_k w_k f(z_k) / sqrt(2 pi)``."""

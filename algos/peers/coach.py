@@ -30,10 +30,10 @@ from __future__ import annotations
 import numpy as np
 
 from algos.bias import BiasTable
-from algos.bounds import masked_max
 from algos.peers.base import NewLabels, TabularPeer
-from algos.tabular import Transition
+from algos.transition import Transition
 from envs.sampling import uniform_choice
+from envs.smdp import masked_max
 
 
 class CoachLearner(TabularPeer):

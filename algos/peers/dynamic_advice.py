@@ -29,7 +29,8 @@ import numpy as np
 
 from algos.bias import BiasTable
 from algos.peers.base import TabularPeer
-from algos.tabular import Transition, best_option
+from algos.tabular import best_option
+from algos.transition import Transition
 
 
 class DynamicAdviceLearner(TabularPeer):

@@ -40,7 +40,7 @@ import numpy as np
 
 from algos.bias import BiasTable
 from algos.peers.base import ImitationPeer, NewLabels
-from algos.tabular import Transition
+from algos.transition import Transition
 
 if TYPE_CHECKING:
     from algos.planning import LearnedOptionModel

@@ -32,9 +32,10 @@ from __future__ import annotations
 import numpy as np
 
 from algos.bias import BiasTable
-from algos.bounds import masked_max
 from algos.peers.base import TabularPeer
-from algos.tabular import Transition, best_option
+from algos.tabular import best_option
+from algos.transition import Transition
+from envs.smdp import masked_max
 
 
 class PiesLearner(TabularPeer):

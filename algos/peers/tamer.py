@@ -44,9 +44,9 @@ from typing import Literal, get_args
 import numpy as np
 
 from algos.bias import BiasTable
-from algos.bounds import masked_max
 from algos.peers.base import NewLabels, TabularPeer, argmax_then
-from algos.tabular import Transition
+from algos.transition import Transition
+from envs.smdp import masked_max
 
 Technique = Literal["action_biasing", "control_sharing", "reward_shaping"]
 TECHNIQUES: tuple[str, ...] = get_args(Technique)

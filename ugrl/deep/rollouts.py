@@ -14,11 +14,11 @@ from algos.deep.smdp_dqn import SMDPDQN
 from algos.guided import run_episode
 from algos.tabular import SMDPQLearner
 from algos.user_reward import TabularUserReward
-from algos.value_iteration import shortest_durations
 from envs.deep_nav import DeepNavEnv
 from envs.maps import GridMap
 from envs.navigation import ViaPointNavEnv
 from envs.rendering import render_rgb
+from envs.smdp_values import shortest_durations
 from envs.users import NoUser, User
 from ugrl.deep.config import DeepRunConfig
 
@@ -213,7 +213,7 @@ def evaluate_tabular(
 ) -> GreedyStats:
     """The tabular greedy (``Q_C``) policy from every start, as :func:`evaluate_deep_agent`:
     run on the option model to the goal or the ``max_options`` cap. ``shortest``: the
-    map's :func:`algos.value_iteration.shortest_durations`, if already computed."""
+    map's :func:`envs.smdp_values.shortest_durations`, if already computed."""
     model = env.model
     if shortest is None:
         shortest = shortest_durations(model, gamma)

@@ -43,12 +43,12 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from algos.guided import EpisodeResult, run_episode
-from algos.tabular import Transition
-from algos.value_iteration import greedy_rollout
+from algos.transition import Transition
 from envs.command_log import CommandLog
 from envs.commands import Command, Discourage, Joystick
 from envs.joystick_users import StraightLineJoystickUser
 from envs.line import LineController
+from envs.smdp_values import greedy_rollout
 from envs.users import Decision, NoUser, User
 
 if TYPE_CHECKING:  # ugrl.config imports this module for its section: no cycle at run time

@@ -25,12 +25,12 @@ from algos.learned_horizon import LearnedHorizonLearner, fallback_horizon
 from algos.learner import GuidedLearner
 from algos.tabular import SMDPQLearner
 from algos.user_reward import TabularUserReward
-from algos.value_iteration import Rollout, greedy_rollout, task_q_values, uncovered_states
 from envs.command_log import CommandLog
 from envs.commands import command_to_dict
 from envs.maps import GridMap, bundled_map, generate_map, load_map
 from envs.navigation import ViaPointNavEnv
 from envs.smdp import OptionModel
+from envs.smdp_values import Rollout, greedy_rollout, task_q_values, uncovered_states
 from envs.users import User
 from ugrl.config import MapConfig, RunConfig
 from ugrl.package_data import data_file
@@ -262,7 +262,7 @@ def _route_problems(env: ViaPointNavEnv, key: str, legs: list[tuple[str, str]]) 
 def uncovered_starts(setup: Setup) -> list[str]:
     """The via points the guarantee says nothing of, one line each with why: those where no
     option applies (:meth:`ViaPointNavEnv.no_option_reason`) and those from which no route of
-    options reaches the goal (:func:`algos.value_iteration.uncovered_states`)."""
+    options reaches the goal (:func:`envs.smdp_values.uncovered_states`)."""
     env, model = setup.env, setup.model
     goal = model.state_names[model.goal]
     stranded = set(model.stranded)  # a property that scans the mask

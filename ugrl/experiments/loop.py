@@ -22,8 +22,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from algos.value_iteration import Rollout
 from envs.command_log import CommandLog
+from envs.smdp_values import Rollout
 from envs.users import LoopCommander, NoUser
 from ugrl.config import LoopExperiment, RunConfig
 from ugrl.experiments.common import (

@@ -24,7 +24,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from algos.learner import GuidedLearner
-from algos.tabular import SMDPQLearner, Transition
+from algos.tabular import SMDPQLearner
+from algos.transition import Transition
 from envs.retrieval import CARRY, PHASES, RetrievalEnv, TaskModel
 from envs.scene import world_to_cell
 

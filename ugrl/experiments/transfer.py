@@ -32,8 +32,8 @@ import numpy as np
 
 from algos.adherence import disliked_ceiling, disliked_fraction
 from algos.learner import policy_table
-from algos.value_iteration import greedy_rollout
 from envs.rule_users import Rule, disliked_table
+from envs.smdp_values import greedy_rollout
 from envs.users import Decision, NoUser, User
 from ugrl.config import ConfigError, MapConfig, PluginUserConfig, RunConfig
 from ugrl.evaluation import PeerParams, end_training_session, make_deep_learner

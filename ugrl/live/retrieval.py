@@ -40,7 +40,8 @@ import numpy as np
 
 from algos.bias import BiasTable
 from algos.learner import GuidedLearner
-from algos.tabular import SMDPQLearner, Transition
+from algos.tabular import SMDPQLearner
+from algos.transition import Transition
 from algos.user_reward import TabularUserReward
 from envs.command_log import CommandRecord
 from envs.commands import ActionCommand, Command, CommandError, Discourage, Joystick, Subgoal

@@ -41,8 +41,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, dijkstra
 from scipy.sparse.linalg import spsolve
 
-from algos.bounds import masked_max
-from envs.smdp import OptionModel
+from envs.smdp import OptionModel, masked_max
 
 IMPROVEMENT_RTOL = 1e-14
 """Policy iteration switches an option only where another is better by more than this
