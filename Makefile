@@ -29,6 +29,7 @@ demo: setup
 
 lint: setup
 	$(BIN)/ruff check $(PACKAGES) tests scripts
+	$(BIN)/lint-imports --no-cache
 	$(BIN)/ruff format --check $(PACKAGES) tests scripts
 
 typecheck: setup

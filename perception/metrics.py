@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from perception.basket import BasketDetector, Detection
-from perception.dataset import BasketLabel, Sample, room_map
+from perception.image_set import BasketLabel, Sample
 
 BEARING_LIMIT_DEG = 2.0
 """The largest bearing error the detector is held to on clear baskets (docs/perception.md)."""
@@ -304,28 +304,6 @@ def detector_fps(
         return detector.detect(images[i % len(images)])
 
     return frames_per_second(step, n, clock=clock)
-
-
-def render_detect_fps(
-    detector: BasketDetector, width: int, height: int, n: int = 200, fov_deg: float = 60.0
-) -> float:
-    """Frames per second of render (TinyRenderer, no shadow) plus detect, in the room scene.
-
-    The camera stands 1 m from the basket with distractors around it, as in the search.
-    """
-    from envs.scene import Scene, render_camera
-
-    with Scene(room_map()) as scene:
-        scene.add_basket((2.0, -3.0), 0.3)
-        for i, name in enumerate(("red", "magenta", "orange", "purple", "salmon")):
-            scene.add_distractor((1.7 + 0.15 * i, -2.7), name, shape="box", size=0.08)
-        eye = (1.0, -3.0, 0.35)
-
-        def step() -> Detection:
-            rgb, _ = render_camera(scene.client, eye, 0.0, -0.3, width, height, fov_deg)
-            return detector.detect(rgb)
-
-        return frames_per_second(step, n)
 
 
 def format_report(rep: DetectionReport, title: str = "") -> str:

@@ -11,7 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ugrl.config import load_config
+from ugrl.config_checks import load_config
 from ugrl.experiments.common import write_json
 from ugrl.experiments.convergence import measure_convergence
 

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 from pydantic import TypeAdapter
 
-from ugrl.config import GuidedUserConfig, load_config
+from ugrl.config import GuidedUserConfig
+from ugrl.config_checks import load_config
 from ugrl.experiments.common import write_text
 from ugrl.experiments.transfer import run_transfer
 

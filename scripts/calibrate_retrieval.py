@@ -17,7 +17,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from ugrl.config import load_config
+from ugrl.config_checks import load_config
 from ugrl.experiments.common import write_json
 from ugrl.experiments.retrieval import execute, learn_task_model, make_env
 

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from ugrl.cli import CONFIG_DIR, EXPERIMENTS, _experiment
-from ugrl.config import LEARNER_KINDS, load_config
+from ugrl.config import LEARNER_KINDS
+from ugrl.config_checks import load_config
 from ugrl.experiments.common import write_json, write_text
 from ugrl.experiments.demo import HEADLINES
 

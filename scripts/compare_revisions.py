@@ -65,7 +65,12 @@ def measure_convergence(seeds: int, budget: int, planning: list[int]) -> dict[st
     """Episodes until the greedy route from the start is and stays task-optimal, no user
     (``configs/paper.yaml``), per seed, for each planning budget the tree knows."""
     from envs.users import NoUser
-    from ugrl.config import LearnerConfig, load_config
+    from ugrl.config import LearnerConfig
+
+    try:
+        from ugrl.config_checks import load_config
+    except ImportError:  # a revision from before the checks moved out of the schema
+        from ugrl.config import load_config  # type: ignore[attr-defined,no-redef]
     from ugrl.experiments.common import build_setup
     from ugrl.experiments.convergence import episodes_to_converge
 

@@ -40,9 +40,10 @@ from typing import Any
 import cv2
 import numpy as np
 
+from envs.basket_frames import render_calibration_frame
 from perception.basket import BasketDetector, DetectorConfig, draw_detection
 from perception.calibrate import calibrate_size
-from perception.dataset import Sample, load_labels, load_samples, render_calibration_frame
+from perception.image_set import Sample, load_labels, load_samples
 from perception.metrics import (
     DetectionReport,
     detector_fps,

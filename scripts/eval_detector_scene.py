@@ -1,6 +1,6 @@
 """A second check of the basket detector, made differently from its own randomised set.
 
-``scripts/eval_detector.py`` scores the detector on frames of ``perception.dataset``, the
+``scripts/eval_detector.py`` scores the detector on frames of ``envs.basket_frames``, the
 generator its colour table was fitted on. This script renders its frames another way: in
 the retrieval task's own scene (``envs/retrieval.py``: the default map, the task's basket
 pose and distractors per seed, the default light), through the robot's own head camera
@@ -41,14 +41,16 @@ import cv2
 import numpy as np
 from eval_detector import baseline_detector, baseline_module  # scripts/, beside this one
 
+from envs.basket_frames import PARK
 from envs.retrieval import RetrievalEnv
 from envs.scene import Light, render_frame, to_camera_frame, world_to_cell
 from envs.scene import p as pb
 from perception.basket import BasketDetector, white_balance_table
 from perception.calibrate import estimate_white_balance
-from perception.dataset import PARK, BasketLabel, Sample, camera_model
+from perception.camera_model import camera_model
+from perception.image_set import BasketLabel, Sample
 from perception.metrics import DetectionReport, evaluate, format_report, matches
-from ugrl.config import load_config
+from ugrl.config_checks import load_config
 from ugrl.experiments.common import write_json
 from ugrl.experiments.retrieval import make_env
 

@@ -1,12 +1,12 @@
 """Fit the basket's colour table on rendered frames and write it as a versioned artifact.
 
-The frames come from the randomised generator (``perception.dataset.hard_config``) plus the
+The frames come from the randomised generator (``perception.dataset_config.hard_config``) plus the
 project's original set, with seeds (1000-1002 fitting, 1500-1501 validation) disjoint from
 the report's test sets (seeds 6000-6001 and 7000-7001, ``scripts/make_basket_dataset.py
 --hard``). A small grid of settings is scored on the validation frames by the frame-level
 errors (false positives plus misses), then pixel F1; the best is saved. ``--camera-share``
 puts that share of the fitting and validation frames through a cheap-camera model
-(``perception.dataset.camera_model``) first.
+(``perception.camera_model.camera_model``) first.
 
 Example (about five minutes on one core):
 ``python scripts/fit_basket_colour.py --version 2 --out perception/models/basket_colour_v2.npz``
@@ -23,16 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
+from envs.basket_frames import LabelledFrame, labelled_frames
 from perception.basket import BasketDetector, DetectorConfig
+from perception.camera_model import camera_model
 from perception.colour_model import ColourModel, count_colours, fit_table
-from perception.dataset import (
-    DatasetConfig,
-    LabelledFrame,
-    Sample,
-    camera_model,
-    hard_config,
-    labelled_frames,
-)
+from perception.dataset_config import DatasetConfig, hard_config
+from perception.image_set import Sample
 from perception.metrics import evaluate
 
 FIT_SEED = 1000
@@ -51,7 +47,7 @@ def fitting_sets(n: int, seed: int) -> list[DatasetConfig]:
 def camera_frames(
     frames: Iterable[LabelledFrame], share: float, seed: int
 ) -> Iterator[LabelledFrame]:
-    """The frames, a ``share`` of them through :func:`perception.dataset.camera_model` with
+    """The frames, a ``share`` of them through :func:`perception.camera_model.camera_model` with
     its strength drawn per frame (white balance up to 15 %, blur up to 0.8 px, noise up to
     6 grey levels, JPEG quality 60-95), so that the table learns what a cheap camera does to
     colours: edges bleeding into each other, a tinted room. The mask stays the render's."""

@@ -31,8 +31,8 @@ from envs.retrieval import PICKUP_FAIL_P, SEARCH_FAIL_P, build_task_model
 from envs.smdp import OptionModel
 from envs.smdp_values import task_horizon, task_q_values, uncovered_states, weighted_horizon
 from ugrl.cli import CONFIG_DIR
-from ugrl.config import UserRewardConfig
-from ugrl.experiments.common import resolve_map, write_json
+from ugrl.config import UserRewardConfig, resolve_map
+from ugrl.experiments.common import write_json
 from ugrl.smdp_guarantee import read_smdp
 
 
@@ -88,7 +88,7 @@ def random_self_loops(n_models: int, seed: int, gamma: float, lam: float, kappa:
 
 
 def retrieval_cost(config: str) -> dict[str, Any]:
-    from ugrl.config import load_config
+    from ugrl.config_checks import load_config
 
     run = load_config(config)
     gamma = run.learner.gamma

@@ -1,4 +1,4 @@
-"""Render a labelled pink-basket image set (thin wrapper over ``perception.dataset``).
+"""Render a labelled pink-basket image set (thin wrapper over ``envs.basket_frames``).
 
 Example: ``python scripts/make_basket_dataset.py results/basket128 --n 300 --size 128x128``;
 ``--hard`` draws the randomised set (other pinks, rooms, lights, occluders, sizes): the
@@ -12,7 +12,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from perception.dataset import DatasetConfig, generate_dataset, hard_config
+from envs.basket_frames import generate_dataset
+from perception.dataset_config import DatasetConfig, hard_config
 
 
 def main(argv: list[str] | None = None) -> None:

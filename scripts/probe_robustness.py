@@ -60,7 +60,7 @@ SESSION_MAKER = """
 import sys
 from pathlib import Path
 from envs.commands import Subgoal
-from ugrl.config import load_config
+from ugrl.config_checks import load_config
 from ugrl.live.session import LiveSession
 config = load_config("configs/paper.yaml")
 session = LiveSession(config, Path(sys.argv[1]), pace=0)
@@ -73,7 +73,7 @@ WEBSOCKET = """
 import json, sys
 from pathlib import Path
 from starlette.testclient import TestClient
-from ugrl.config import load_config
+from ugrl.config_checks import load_config
 from ugrl.live.server import create_app
 from ugrl.live.session import LiveSession
 session = LiveSession(load_config("configs/paper.yaml"), Path(sys.argv[1]), pace=0)
@@ -100,7 +100,7 @@ QUEUE = """
 import sys
 from pathlib import Path
 from envs.commands import Subgoal
-from ugrl.config import load_config
+from ugrl.config_checks import load_config
 from ugrl.live.session import LiveSession
 session = LiveSession(load_config("configs/paper.yaml"), Path(sys.argv[1]), pace=0)
 refused = 0
@@ -357,7 +357,8 @@ def options(p: Probe) -> None:
     )
     for pace in ("inf", "nan"):
         code = (
-            "import sys, time\nfrom pathlib import Path\nfrom ugrl.config import load_config\n"
+            "import sys, time\nfrom pathlib import Path\n"
+            "from ugrl.config_checks import load_config\n"
             "from ugrl.live.session import LiveSession\n"
             f"s = LiveSession(load_config('configs/paper.yaml'), Path(sys.argv[1]), pace=float('{pace}'))\n"  # noqa: E501
             "s.start(); s.request_task(); time.sleep(4)\n"
@@ -462,7 +463,7 @@ grid:
 UNCHECKED_SUBGOAL = """
 import sys
 from pathlib import Path
-from ugrl.config import load_config
+from ugrl.config_checks import load_config
 from ugrl.experiments.subgoal import run_subgoal
 try:
     config = load_config(sys.argv[1], check_via_points=False)
@@ -609,7 +610,7 @@ BIG_FRAME = """
 import json, sys
 from pathlib import Path
 from websockets.sync.client import connect
-from ugrl.config import load_config
+from ugrl.config_checks import load_config
 from ugrl.live.server import LiveServer
 server = LiveServer(load_config("configs/paper.yaml"), Path(sys.argv[1]), port=0, pace=0)
 server.start()

@@ -10,7 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ugrl.config import LEARNER_KINDS, load_config
+from ugrl.config import LEARNER_KINDS
+from ugrl.config_checks import load_config
 from ugrl.experiments.common import write_json
 from ugrl.experiments.retrieval import success_rate
 

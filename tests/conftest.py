@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from envs.navigation import ViaPointNavEnv
-from ugrl.config import CONFIG_DIR, RunConfig, load_config
+from ugrl.config import CONFIG_DIR, RunConfig
+from ugrl.config_checks import load_config
 
 
 def config_path(name: str) -> str:

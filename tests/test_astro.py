@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from envs.command_log import read_command_log
-from ugrl.config import load_config
+from ugrl.config_checks import load_config
 from ugrl.experiments.astro import run_astro
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "astro.yaml"

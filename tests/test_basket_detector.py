@@ -15,6 +15,13 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from envs.basket_frames import (
+    generate_dataset,
+    generate_frames,
+    labelled_frames,
+    render_calibration_frame,
+    room_map,
+)
 from envs.retrieval import detection_point
 from envs.scene import DISTRACTOR_COLORS, Scene, SceneConfig, render_frame
 from perception.basket import (
@@ -26,29 +33,22 @@ from perception.basket import (
     white_balance_table,
 )
 from perception.calibrate import calibrate_size, estimate_white_balance
+from perception.camera_model import camera_model
 from perception.colour_model import (
     DEFAULT_MODEL,
     ColourModel,
     load_colour_model,
     resolve_model_path,
 )
-from perception.dataset import (
+from perception.dataset_config import (
     HARD_BASKET_SIZES,
     HARD_NEGATIVES,
     DatasetConfig,
-    Sample,
-    camera_model,
-    generate_dataset,
-    generate_frames,
     hard_config,
     jitter_rgb,
-    labelled_frames,
-    load_labels,
-    load_samples,
     non_pink_rgb,
-    render_calibration_frame,
-    room_map,
 )
+from perception.image_set import Sample, load_labels, load_samples
 from perception.metrics import (
     ErrorStats,
     box_iou,
@@ -784,7 +784,7 @@ def test_cli_calibrate_basket(tmp_path: Path, capsys: pytest.CaptureFixture[str]
 
 def test_retrieval_config_carries_the_basket_size() -> None:
     from envs.retrieval import RetrievalEnv
-    from ugrl.config import load_config
+    from ugrl.config_checks import load_config
     from ugrl.experiments.retrieval import RetrievalExperiment, make_env
 
     config = load_config(ROOT / "configs" / "retrieval.yaml")

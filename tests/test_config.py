@@ -3,7 +3,8 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import config_path
-from ugrl.config import ConfigError, load_config
+from ugrl.config import ConfigError
+from ugrl.config_checks import load_config
 
 
 def write(tmp_path: Path, text: str) -> Path:

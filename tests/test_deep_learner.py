@@ -11,7 +11,8 @@ from algos.transition import Transition
 from envs.users import NoUser
 from tests.conftest import config_path
 from ugrl.cli import main
-from ugrl.config import ConfigError, DeepLearnerConfig, RunConfig, load_config, with_learner
+from ugrl.config import ConfigError, DeepLearnerConfig, RunConfig, with_learner
+from ugrl.config_checks import load_config
 from ugrl.experiments.common import build_setup
 
 SMALL_AGENT = {"learning_starts": 16, "batch_size": 16, "train_freq": 4, "features_dim": 16}

@@ -18,7 +18,8 @@ from algos.deep.peers import (
 from algos.peers.tamer import credit_weights
 from algos.transition import Transition
 from tests.conftest import config_path
-from ugrl.config import ConfigError, load_config, with_learner
+from ugrl.config import ConfigError, with_learner
+from ugrl.config_checks import load_config
 from ugrl.deep.learner import start_from, trained_agent
 from ugrl.evaluation import (
     EvalConfig,

@@ -179,7 +179,7 @@ def test_resume_replays_commands_logged_after_the_checkpoint(tmp_path: Path) -> 
 
 
 def _map(config: DeepRunConfig):  # type: ignore[no-untyped-def]
-    from ugrl.experiments.common import resolve_map
+    from ugrl.config import resolve_map
 
     return resolve_map(config.maps.train[0])
 

@@ -23,7 +23,8 @@ from hypothesis import strategies as st
 from envs.command_log import CommandLog, CommandRecord, read_command_log
 from envs.commands import CommandError, Subgoal
 from envs.maps import MapError, parse_map
-from ugrl.config import ConfigError, load_config
+from ugrl.config import ConfigError
+from ugrl.config_checks import load_config
 from ugrl.deep.config import load_deep_config
 from ugrl.live.server import answer, handle_message
 from ugrl.live.session import LiveSession

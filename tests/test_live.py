@@ -19,7 +19,8 @@ from envs.command_log import read_command_log
 from envs.commands import ActionCommand, CommandError, Discourage, Joystick, Subgoal
 from tests.conftest import config_path
 from ugrl.cli import build_parser, main
-from ugrl.config import ConfigError, RunConfig, load_config
+from ugrl.config import ConfigError, RunConfig
+from ugrl.config_checks import load_config
 from ugrl.live.replay import replay_session
 from ugrl.live.retrieval import RetrievalSession
 from ugrl.live.server import LiveServer, TokenMiddleware, create_app, make_session

@@ -18,7 +18,8 @@ from envs.command_log import read_command_log
 from envs.commands import Discourage
 from envs.users import NoUser
 from tests.conftest import config_path
-from ugrl.config import RunConfig, load_config
+from ugrl.config import RunConfig
+from ugrl.config_checks import load_config
 from ugrl.experiments.common import build_setup
 from ugrl.live.replay import replay_session
 from ugrl.live.server import LiveServer

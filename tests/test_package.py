@@ -15,8 +15,7 @@ import pytest
 import ugrl
 from envs.maps import MapError, load_map
 from ugrl.cli import main
-from ugrl.config import MapConfig
-from ugrl.experiments.common import resolve_map
+from ugrl.config import MapConfig, resolve_map
 from ugrl.package_data import CONFIG_DIR, package_dir
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -19,7 +19,8 @@ from envs.navigation import ViaPointNavEnv
 from envs.users import NoUser
 from tests.conftest import config_path
 from ugrl.cli import PREMISE_FAILED, main
-from ugrl.config import ConfigError, RunConfig, load_config
+from ugrl.config import ConfigError, RunConfig
+from ugrl.config_checks import load_config
 from ugrl.experiments.common import premise_failed
 from ugrl.experiments.loop import run_loop
 from ugrl.experiments.subgoal import run_subgoal
@@ -188,7 +189,7 @@ def test_a_refused_subgoal_is_in_the_metrics_and_reproduce_exits_3(
     assert refused["state"] == "start" and "already is" in refused["reason"]
     assert "path_changed says nothing of it" in metrics["premise_failed"]
 
-    monkeypatch.setattr("ugrl.config._check_via_points", lambda config, path: None)
+    monkeypatch.setattr("ugrl.config_checks._check_via_points", lambda config, path: None)
     argv = ["reproduce", "subgoal", "--config", str(path), "--out", str(tmp_path / "cli")]
     assert main(argv) == PREMISE_FAILED == 3
     assert "ugrl: premise failed: 1 command(s) refused" in capsys.readouterr().err

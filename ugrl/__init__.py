@@ -27,7 +27,7 @@ _EXPORTS: dict[str, str] = {
     "CONFIG_DIR": "ugrl.package_data",
     "ConfigError": "ugrl.config",
     "RunConfig": "ugrl.config",
-    "load_config": "ugrl.config",
+    "load_config": "ugrl.config_checks",
     "Setup": "ugrl.experiments.common",
     "build_setup": "ugrl.experiments.common",
     # maps and envs
@@ -118,6 +118,7 @@ if TYPE_CHECKING:  # the names as type checkers and editors see them
     from envs.retrieval import RetrievalEnv
     from envs.users import NoUser, PreferenceUser
     from perception.basket import BasketDetector, Detection
-    from ugrl.config import ConfigError, RunConfig, load_config
+    from ugrl.config import ConfigError, RunConfig
+    from ugrl.config_checks import load_config
     from ugrl.experiments.common import Setup, build_setup
     from ugrl.package_data import CONFIG_DIR

@@ -17,14 +17,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from algos.bounds import UserRewardBounds
 from envs.files import UnreadableFileError, read_regular
+from envs.maps import GridMap, bundled_map, generate_map, load_map
 from envs.plugin_users import load_plugin_user
 from envs.rule_users import RULE_KINDS, AvoidZone, KeepClear, PreferPrimitive, Rule, RuleUser
 from envs.smdp import OptionModel
 from envs.smdp_values import resolve_horizon
 from envs.users import User
-from ugrl.experiments.astro import AstroExperiment
-from ugrl.experiments.retrieval import RetrievalExperiment
 from ugrl.package_data import CONFIG_DIR as CONFIG_DIR  # re-exported: its old home
+from ugrl.package_data import data_file
 
 
 class ConfigError(ValueError):
@@ -64,6 +64,17 @@ class MapConfig(Section):
         if len(given) != 1:
             raise ValueError(f"give exactly one of name, path, generate (got {given or 'none'})")
         return self
+
+
+def resolve_map(config: MapConfig) -> GridMap:
+    """The map a ``map:`` section names: generated, read from a file (the working folder's, else
+    the installed package's: :func:`ugrl.package_data.data_file`), or bundled."""
+    if config.generate is not None:
+        return generate_map(config.generate.size, seed=config.generate.seed)
+    if config.path is not None:
+        return load_map(data_file(config.path))
+    assert config.name is not None
+    return bundled_map(config.name)
 
 
 class EnvConfig(Section):
@@ -107,7 +118,8 @@ class DeepLearnerConfig(Section):
     """The deep options agent of a guided run (``learner.kind: deep``), trained online on the
     run's own map. ``agent`` takes the keys of ``ugrl.deep.config.AgentConfig`` and ``env``
     those of ``ugrl.deep.config.DeepEnvConfig`` beyond the run's ``env`` section (``max_via``,
-    ``grid_size``, ``option_graph``); both are validated when the config is read."""
+    ``grid_size``, ``option_graph``); both are checked after the config is read
+    (:func:`ugrl.config_checks.check_config`: that schema imports torch)."""
 
     agent: dict[str, Any] = Field(
         default_factory=lambda: {
@@ -145,24 +157,6 @@ class DeepLearnerConfig(Section):
         None, description="a trained run's checkpoint folder to start from (ugrl train)"
     )
 
-    def validate_sections(self) -> None:
-        """Check ``agent`` and ``env`` against the deep run's schema (imports torch)."""
-        # ugrl.deep.config imports this module, so its schema is imported here, at read time
-        from ugrl.deep.config import AgentConfig, DeepEnvConfig
-
-        if "gamma" in self.agent:
-            raise ValueError("learner.deep.agent.gamma: set learner.gamma instead")
-        AgentConfig.model_validate(self.agent)
-        known = {"max_via", "grid_size", "option_graph", "zone_channel", "world_channels"}
-        extra = set(self.env) - known
-        if extra:
-            raise ValueError(
-                f"learner.deep.env: unknown keys {sorted(extra)}; known: max_via, grid_size, "
-                "option_graph, zone_channel, world_channels (the rest comes from the run's env "
-                "section)"
-            )
-        DeepEnvConfig.model_validate(self.env)
-
 
 class LearnerConfig(Section):
     """``kind`` picks the learner; ``gamma`` is both kinds' discount, ``alpha`` and
@@ -179,12 +173,6 @@ class LearnerConfig(Section):
         "the option model learned from transitions); 0: the paper's one-step learner",
     )
     deep: DeepLearnerConfig = Field(default_factory=DeepLearnerConfig)
-
-    @model_validator(mode="after")
-    def _deep_sections(self) -> LearnerConfig:
-        if self.kind == "deep":
-            self.deep.validate_sections()
-        return self
 
 
 class UserRewardConfig(Section):
@@ -342,6 +330,84 @@ class TransferExperiment(Section):
     )
 
 
+class AstroExperiment(Section):
+    """Paper section 4.2 (the ``astro:`` section of a run config)."""
+
+    practice_episodes: int = Field(
+        100, ge=0, description="exploring episodes without a user before each repetition"
+    )
+    repetitions: int = Field(10, ge=1, description="guided repetitions of the task after run 1")
+    too_close: list[tuple[str, str]] = Field(
+        default_factory=lambda: [("start", "via-003")],
+        description="(from, to) via-point pairs the user discourages (too close to the wall)",
+    )
+    straight_tolerance: float = Field(
+        0.5, ge=0, description="path distance (cells) beyond which the user flattens a curve"
+    )
+
+
+class RetrievalExperiment(Section):
+    """The ``retrieval:`` section of a run config (paper section 4.3)."""
+
+    object_via: str = Field("via-005", description="via point near which the basket lies")
+    train_episodes: int = Field(300, ge=1, description="tabular episodes on the task model")
+    deep_episodes: int = Field(
+        200, ge=1, description="deep agent's episodes on the task model (learner.kind: deep)"
+    )
+    deep_exploring_starts: bool = Field(
+        True,
+        description="the deep agent's task-model episodes start in a random non-goal task "
+        "state (its gradient steps carry the goal-only reward back more slowly than the "
+        "tabular learner's full backups; from every state a short route reaches the reward)",
+    )
+    physical_episodes: int = Field(
+        1, ge=1, description="greedy episodes executed in PyBullet (the last one is reported)"
+    )
+    camera_size: int = Field(128, ge=32, le=512, description="head camera, square, pixels")
+    basket_distance: tuple[float, float] = Field(
+        (0.35, 0.7), description="basket distance from object_via, metres (random in range)"
+    )
+    distractors: int = Field(2, ge=0, le=6, description="non-basket coloured objects nearby")
+    basket_size: tuple[float, float, float] = Field(
+        (0.12, 0.12, 0.08),
+        description="outer width, depth, height of the basket, metres (ugrl calibrate-basket)",
+    )
+    camera_depth: bool = Field(
+        True, description="the head camera gives depth (else range from the basket's size)"
+    )
+    camera_white_balance: tuple[float, float, float] = Field(
+        (1.0, 1.0, 1.0),
+        description="R, G, B gains that correct the camera's white balance before detection "
+        "(ugrl calibrate-basket; the rendered camera needs none)",
+    )
+    max_options: int = Field(40, ge=4)
+    physical_alpha: float = Field(
+        0.2,
+        gt=0,
+        le=1,
+        description="learning rate on physical outcomes: one failed pickup lowers, not erases, "
+        "what the task model taught (alpha=1 there made the greedy policy wander)",
+    )
+    sample_outcomes: bool = Field(
+        False,
+        description="the task model samples search and pickup failures (calibrated, "
+        "docs/retrieval.md) while the learner trains; false: the nominal (successful) outcome",
+    )
+    success_seeds: int = Field(20, ge=1, description="seeds of scripts/retrieval_success.py")
+    strip_frames: int = Field(6, ge=1, le=12, description="camera frames in strip.png")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> RetrievalExperiment:
+        lo, hi = self.basket_distance
+        if not 0.2 <= lo <= hi:
+            raise ValueError(
+                f"basket_distance must be 0.2 <= low <= high, got {self.basket_distance}"
+            )
+        if not all(0.03 <= v <= 0.5 for v in self.basket_size):
+            raise ValueError(f"basket_size must be 0.03-0.5 m a side, got {self.basket_size}")
+        return self
+
+
 class RunConfig(Section):
     seed: Seed = 0
     map: MapConfig = MapConfig(name="default")
@@ -389,36 +455,12 @@ def load_yaml_model(path: str | Path, schema: type[ConfigT]) -> ConfigT:
         raise ConfigError(f"{path}: invalid config: {problems}") from None
 
 
-def load_config(
-    path: str | Path, learner: str | None = None, *, check_via_points: bool = True
-) -> RunConfig:
-    """Read and validate a run config (``configs/paper.yaml`` and the like); ``learner``
-    (``"tabular"`` or ``"deep"``, the CLI's ``--learner``) overrides ``learner.kind``.
-
-    With ``check_via_points`` the map's option model is built and a config whose experiments
-    cannot run on it (a start with no option, a subgoal or loop via point unknown or out of
-    reach: :func:`ugrl.experiments.common.via_point_problems`) is refused here, naming them,
-    not at run time. ``ugrl guarantee`` reads without it: it lists such via points instead.
-    """
-    config = load_yaml_model(path, RunConfig)
-    if check_via_points:
-        _check_via_points(config, path)
-    return config if learner is None else with_learner(config, learner)
-
-
-def _check_via_points(config: RunConfig, path: str | Path) -> None:
-    # the experiment helpers import this module: imported here, at read time
-    from ugrl.experiments.common import via_point_problems
-
-    try:
-        problems = via_point_problems(config)
-    except (KeyError, ValueError) as err:  # the map cannot be read or built
-        message = err.args[0] if isinstance(err, KeyError) and err.args else err
-        raise ConfigError(f"{path}: map: {message}") from None
-    if problems:
-        raise ConfigError(
-            f"{path}: the map cannot run this config's experiments:\n  " + "\n  ".join(problems)
-        )
+def read_config(path: str | Path) -> RunConfig:
+    """Read a run config (``configs/paper.yaml`` and the like) and validate its schema. What
+    the schema cannot say (the deep agent's sections, the map's via points) is checked in one
+    step after it, :func:`ugrl.config_checks.check_config`; ``ugrl.config_checks.load_config``
+    is the two together, what the commands read."""
+    return load_yaml_model(path, RunConfig)
 
 
 def with_learner(config: RunConfig, kind: str) -> RunConfig:

@@ -38,7 +38,6 @@ jobs as Ray tasks, on a local Ray or a cluster; the optional extra ``ray``,
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
@@ -1125,54 +1124,3 @@ def run_evaluation(config: EvalConfig, out: Path, command: str | None = None) ->
     write_json(out / "config.json", {"config": config.model_dump(mode="json"), "command": command})
     write_json(out / "results.json", {"wall_s": wall, "runs": results})
     return write_report(config, results, out, wall, command)
-
-
-# --- CLI ---------------------------------------------------------------------------------
-
-
-def with_overrides(config: EvalConfig, **overrides: Any) -> EvalConfig:
-    """``config`` with the given keys replaced (``None``: kept), validated again, so a reduced
-    grid from the command line is checked as its YAML would be."""
-    update = {key: value for key, value in overrides.items() if value is not None}
-    if not update:
-        return config
-    try:
-        return EvalConfig.model_validate({**config.model_dump(), **update})
-    except ValidationError as err:
-        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors())
-        raise ConfigError(f"invalid override: {problems}") from None
-
-
-def evaluate_command(args: argparse.Namespace) -> int:
-    config = load_eval_config(args.config)
-    planned = None
-    if args.methods is not None:  # the planned rows: only those of the chosen methods
-        planned = [m for m in config.planned_methods if m in args.methods]
-    config = with_overrides(
-        config,
-        planned_methods=planned,
-        workers=args.workers,
-        backend=args.backend,
-        seeds=args.seeds,
-        episodes=args.episodes,
-        command_episodes=args.command_episodes,
-        methods=args.methods,
-        users=args.users,
-    )
-    command = "ugrl " + " ".join(sys.argv[1:])
-    try:
-        report = run_evaluation(config, Path(args.out), command=command)
-    except MissingExtraError as err:
-        print(f"ugrl: error: {err}", file=sys.stderr)
-        return 2
-    print(f"report: {report}")
-    return 0
-
-
-def benchmark_command(args: argparse.Namespace) -> int:
-    from ugrl.benchmark import format_benchmark, run_benchmark
-
-    skip = [name for name in args.skip.split(",") if name]
-    results = run_benchmark(Path(args.out), fast=args.fast, skip=skip)
-    print(format_benchmark(results))
-    return 0

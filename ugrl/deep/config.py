@@ -19,8 +19,8 @@ from ugrl.config import (
     Seed,
     UserRewardConfig,
     load_yaml_model,
+    resolve_map,
 )
-from ugrl.experiments.common import resolve_map
 
 
 class DeepEnvConfig(EnvConfig):

@@ -37,12 +37,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from algos.guided import EpisodeResult, run_episode
+from algos.learner import Learner
 from algos.transition import Transition
 from envs.command_log import CommandLog
 from envs.commands import Command, Discourage, Joystick
@@ -50,30 +50,16 @@ from envs.joystick_users import StraightLineJoystickUser
 from envs.line import LineController
 from envs.smdp_values import greedy_rollout
 from envs.users import Decision, NoUser, User
-
-if TYPE_CHECKING:  # ugrl.config imports this module for its section: no cycle at run time
-    from algos.learner import Learner
-    from ugrl.config import RunConfig
-    from ugrl.experiments.common import Setup
-
-
-class AstroExperiment(BaseModel):
-    """Paper section 4.2 (the ``astro:`` section of a run config)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    practice_episodes: int = Field(
-        100, ge=0, description="exploring episodes without a user before each repetition"
-    )
-    repetitions: int = Field(10, ge=1, description="guided repetitions of the task after run 1")
-    too_close: list[tuple[str, str]] = Field(
-        default_factory=lambda: [("start", "via-003")],
-        description="(from, to) via-point pairs the user discourages (too close to the wall)",
-    )
-    straight_tolerance: float = Field(
-        0.5, ge=0, description="path distance (cells) beyond which the user flattens a curve"
-    )
-
+from ugrl.config import AstroExperiment, RunConfig
+from ugrl.experiments.common import (
+    Setup,
+    build_setup,
+    plot_map,
+    premise_failed,
+    refused_commands,
+    save_figure,
+    write_json,
+)
 
 #: The paper's first run: Astro's proposals in order, and the user's answer at each decision
 #: (decision index -> command; "flatten" means a joystick push at the proposal's target).
@@ -149,8 +135,6 @@ class AstroUser:
 
 def run_astro(config: RunConfig, out: Path) -> dict[str, Any]:
     """Run the scenario; write ``metrics.json``, ``figure.png`` and ``commands.jsonl``."""
-    from ugrl.experiments.common import build_setup, premise_failed, refused_commands, write_json
-
     if config.astro is None:
         raise ValueError("the config has no 'astro' section")
     spec: AstroExperiment = config.astro
@@ -271,8 +255,6 @@ def _figure(setup: Setup, first: EpisodeResult, repeated: EpisodeResult, path: P
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ugrl.experiments.common import plot_map, save_figure
 
     figure, axes = plt.subplots(1, 2, figsize=(11, 5.2))
     for ax, result, title in (

@@ -27,22 +27,12 @@ from algos.tabular import SMDPQLearner
 from algos.user_reward import TabularUserReward
 from envs.command_log import CommandLog
 from envs.commands import command_to_dict
-from envs.maps import GridMap, bundled_map, generate_map, load_map
+from envs.maps import GridMap
 from envs.navigation import ViaPointNavEnv
 from envs.smdp import OptionModel
 from envs.smdp_values import Rollout, greedy_rollout, task_q_values, uncovered_states
 from envs.users import User
-from ugrl.config import MapConfig, RunConfig
-from ugrl.package_data import data_file
-
-
-def resolve_map(config: MapConfig) -> GridMap:
-    if config.generate is not None:
-        return generate_map(config.generate.size, seed=config.generate.seed)
-    if config.path is not None:
-        return load_map(data_file(config.path))
-    assert config.name is not None
-    return bundled_map(config.name)
+from ugrl.config import MapConfig, RunConfig, resolve_map
 
 
 @dataclass
@@ -205,7 +195,7 @@ def via_point_problems(config: RunConfig) -> list[str]:
     """What makes the config's experiments impossible on its option model, one line each: a
     start where no option applies, and subgoal or loop via points that are unknown, the
     goal of a loop (terminal), or out of reach of every route of options. Read when the
-    config is loaded (:func:`ugrl.config.load_config`), so a run never starts on them."""
+    config is loaded (:func:`ugrl.config_checks.load_config`), so a run never starts on them."""
     env = build_env(config)
     model = env.model
     problems = []

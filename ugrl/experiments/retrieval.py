@@ -9,92 +9,23 @@ where every option is executed physically and the learner keeps updating from wh
 happened (a failed pickup sends the task back to ``seek``). Outputs: ``metrics.json``,
 ``frames/`` (head-camera images of search and pickup with the detector's box) and
 ``strip.png``.
-
-``ugrl.config`` imports :class:`RetrievalExperiment` from here, so this module imports the
-config and the experiment helpers lazily, inside the functions (an import cycle otherwise).
 """
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from algos.learner import GuidedLearner
 from algos.tabular import SMDPQLearner
 from algos.transition import Transition
 from envs.retrieval import CARRY, PHASES, RetrievalEnv, TaskModel
 from envs.scene import world_to_cell
-
-if TYPE_CHECKING:
-    from ugrl.config import RunConfig
-
-
-class RetrievalExperiment(BaseModel):
-    """The ``retrieval:`` section of a run config (paper section 4.3)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    object_via: str = Field("via-005", description="via point near which the basket lies")
-    train_episodes: int = Field(300, ge=1, description="tabular episodes on the task model")
-    deep_episodes: int = Field(
-        200, ge=1, description="deep agent's episodes on the task model (learner.kind: deep)"
-    )
-    deep_exploring_starts: bool = Field(
-        True,
-        description="the deep agent's task-model episodes start in a random non-goal task "
-        "state (its gradient steps carry the goal-only reward back more slowly than the "
-        "tabular learner's full backups; from every state a short route reaches the reward)",
-    )
-    physical_episodes: int = Field(
-        1, ge=1, description="greedy episodes executed in PyBullet (the last one is reported)"
-    )
-    camera_size: int = Field(128, ge=32, le=512, description="head camera, square, pixels")
-    basket_distance: tuple[float, float] = Field(
-        (0.35, 0.7), description="basket distance from object_via, metres (random in range)"
-    )
-    distractors: int = Field(2, ge=0, le=6, description="non-basket coloured objects nearby")
-    basket_size: tuple[float, float, float] = Field(
-        (0.12, 0.12, 0.08),
-        description="outer width, depth, height of the basket, metres (ugrl calibrate-basket)",
-    )
-    camera_depth: bool = Field(
-        True, description="the head camera gives depth (else range from the basket's size)"
-    )
-    camera_white_balance: tuple[float, float, float] = Field(
-        (1.0, 1.0, 1.0),
-        description="R, G, B gains that correct the camera's white balance before detection "
-        "(ugrl calibrate-basket; the rendered camera needs none)",
-    )
-    max_options: int = Field(40, ge=4)
-    physical_alpha: float = Field(
-        0.2,
-        gt=0,
-        le=1,
-        description="learning rate on physical outcomes: one failed pickup lowers, not erases, "
-        "what the task model taught (alpha=1 there made the greedy policy wander)",
-    )
-    sample_outcomes: bool = Field(
-        False,
-        description="the task model samples search and pickup failures (calibrated, "
-        "docs/retrieval.md) while the learner trains; false: the nominal (successful) outcome",
-    )
-    success_seeds: int = Field(20, ge=1, description="seeds of scripts/retrieval_success.py")
-    strip_frames: int = Field(6, ge=1, le=12, description="camera frames in strip.png")
-
-    @model_validator(mode="after")
-    def _ordered(self) -> RetrievalExperiment:
-        lo, hi = self.basket_distance
-        if not 0.2 <= lo <= hi:
-            raise ValueError(
-                f"basket_distance must be 0.2 <= low <= high, got {self.basket_distance}"
-            )
-        if not all(0.03 <= v <= 0.5 for v in self.basket_size):
-            raise ValueError(f"basket_size must be 0.03-0.5 m a side, got {self.basket_size}")
-        return self
+from ugrl.config import RetrievalExperiment, RunConfig, resolve_map
+from ugrl.experiments.common import plot_map, save_figure, write_json
 
 
 def _spec(config: RunConfig) -> RetrievalExperiment:
@@ -104,8 +35,6 @@ def _spec(config: RunConfig) -> RetrievalExperiment:
 
 def make_env(config: RunConfig, physics: bool, seed_frames: bool = False) -> RetrievalEnv:
     """The retrieval env of a run config (map, env and ``retrieval`` sections)."""
-    from ugrl.experiments.common import resolve_map
-
     spec = _spec(config)
     return RetrievalEnv(
         resolve_map(config.map),
@@ -276,8 +205,6 @@ def execute(
 
 def run_retrieval(config: RunConfig, out: Path) -> dict[str, Any]:
     """Learn the task SMDP, execute it physically; write metrics, frames and the strip."""
-    from ugrl.experiments.common import write_json
-
     spec = _spec(config)
     learner, _model = learn_task_model(config)
     env = make_env(config, physics=True, seed_frames=True)
@@ -322,8 +249,6 @@ def _strip(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ugrl.experiments.common import plot_map, save_figure
 
     found = [i for i, (label, _) in enumerate(frames) if label.startswith("search")]
     pick = [i for i, (label, _) in enumerate(frames) if label.startswith("pickup")]

@@ -36,7 +36,8 @@ from envs.commands import ActionCommand, CommandError, Discourage, Subgoal, comm
 from envs.files import UnreadableFileError, read_regular
 from envs.smdp import OptionModel
 from envs.users import ReplayUser
-from ugrl.config import ConfigError, MapConfig, load_config
+from ugrl.config import ConfigError, MapConfig
+from ugrl.config_checks import load_config
 from ugrl.experiments.common import Setup, next_map_setup
 from ugrl.live.session import LOG_NAME, SESSION_NAME, q_digest
 

@@ -49,7 +49,8 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from envs.command_log import strict_json
 from envs.commands import CommandError, command_from_dict
-from ugrl.config import ConfigError, MapConfig, RunConfig, load_config
+from ugrl.config import ConfigError, MapConfig, RunConfig
+from ugrl.config_checks import load_config
 from ugrl.live.session import Event, LiveSession
 from ugrl.package_data import package_dir
 

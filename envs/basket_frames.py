@@ -1,4 +1,4 @@
-"""A labelled image set of the pink basket, rendered in the PyBullet scene.
+"""The detector's labelled frames of the pink basket, rendered in the PyBullet scene.
 
 The detector's accuracy has to be *measured*, not asserted, so this module renders frames
 from random head-camera poses, lights and distractor layouts and labels each with the
@@ -7,33 +7,24 @@ Visibility comes from PyBullet's segmentation mask, compared with the same frame
 in a second client that holds the basket alone, so that occlusion is measured rather than
 guessed; frames cut by the frustum are labelled by the pixels that remain.
 
-Two distributions share one code path. The default :class:`DatasetConfig` is the project's
-original set (one pink, grey room, near-white light). :func:`hard_config` switches on what
-a new user's home brings: a random pink per frame (a range of hue, saturation and value),
-coloured and textured floors and walls, coloured lights from dim to washed out with
-specular highlights, occluders of any non-pink colour put between the camera and the
-basket, several basket sizes, and hard negatives (magentas, salmons, reds, purples with
-their colour jittered). Every extra random draw is made only when its option is on, so the
-default set is frame for frame what it always was.
-
-Layout on disk: ``rgb/000000.png`` (RGB), ``depth/000000.png`` (uint16 millimetres),
-``labels.jsonl`` (one :class:`BasketLabel` a line) and ``config.json``. Every file is written
-to a temporary name and renamed, so a crash never leaves a half-written file behind.
+Two distributions share one code path (:class:`perception.dataset_config.DatasetConfig`,
+:func:`~perception.dataset_config.hard_config`). Every extra random draw is made only when
+its option is on, so the default set is frame for frame what it always was. The set's files
+and labels are :mod:`perception.image_set`'s; it lives here, above both, because it needs
+the scene and the detector's package must not.
 """
 
 from __future__ import annotations
 
-import colorsys
 import json
 import math
 import os
 import tempfile
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import cv2
 import numpy as np
 
 from envs.maps import GridMap
@@ -48,18 +39,25 @@ from envs.scene import (
     connect_direct,
     create_basket,
     disconnect,
+    render_camera,
     render_frame,
     reset_pose,
     to_camera_frame,
 )
 from envs.scene import p as pb  # imported there with its banner silenced
+from perception.basket import BasketDetector, Detection
+from perception.dataset_config import (
+    HARD_NEGATIVES,
+    DatasetConfig,
+    hsv_to_rgb,
+    jitter_rgb,
+    non_pink_rgb,
+)
+from perception.image_set import BasketLabel, write_image_set, write_png
+from perception.metrics import frames_per_second
 
 SHAPES = ("box", "cylinder", "sphere")
 PARK = (0.0, 0.0, -50.0)  # far below the floor: out of every frustum
-#: Hard negatives: the palette colours closest to pink, jittered in HSV when asked to.
-HARD_NEGATIVES = ("magenta", "salmon", "red", "dark_red", "purple", "violet", "orange")
-#: The pink band (hue degrees) that no floor, wall, occluder or random object may fall in.
-PINK_EXCLUSION_DEG = (300.0, 360.0 + 8.0)
 
 
 def room_map(rows: int = 40, cols: int = 40) -> GridMap:
@@ -72,215 +70,6 @@ def room_map(rows: int = 40, cols: int = 40) -> GridMap:
     return GridMap("room", walls, via, "start", "via-005")
 
 
-@dataclass(frozen=True)
-class DatasetConfig:
-    """How frames are drawn; the ranges are those of a small robot's head camera."""
-
-    n_images: int = 300
-    width: int = 128
-    height: int = 128
-    fov_deg: float = 60.0
-    near: float = 0.02
-    far: float = 10.0
-    seed: int = 0
-    camera_height: tuple[float, float] = (0.25, 0.45)
-    pitch_deg: tuple[float, float] = (-35.0, -5.0)
-    aim_distance: tuple[float, float] = (0.3, 2.5)
-    """Camera-to-basket floor distance of the frames aimed at the basket, metres."""
-    aim_prob: float = 0.65
-    """Share of frames aimed near the basket (the rest look anywhere)."""
-    absent_prob: float = 0.15
-    """Share of frames with no basket at all: distractor-only frames."""
-    n_distractors: tuple[int, int] = (2, 9)
-    near_distractor_prob: float = 0.5
-    """Chance that a distractor is put within 0.6 m of the basket, to occlude and confuse."""
-    shadow_prob: float = 0.2
-    light_color_spread: float = 0.1
-    min_visible_px: int = 10
-    """A frame is a positive when at least this many basket pixels are visible."""
-    pink_hue_deg: tuple[float, float] | None = None
-    """Draw the basket's pink per frame in this hue range (with ``pink_sat``, ``pink_val``);
-    ``None``: the scene's one pink."""
-    pink_sat: tuple[float, float] = (0.35, 0.75)
-    pink_val: tuple[float, float] = (0.7, 1.0)
-    room_colours: bool = False
-    """Random floor and wall colours per frame, some textured (checks, stripes, noise)."""
-    texture_prob: float = 0.5
-    varied_light: bool = False
-    """Draw the light from the wide ranges below instead of :meth:`Light.random`'s."""
-    ambient: tuple[float, float] = (0.15, 0.9)
-    diffuse: tuple[float, float] = (0.1, 0.8)
-    specular: tuple[float, float] = (0.0, 0.8)
-    occluder_prob: float = 0.0
-    """Chance of one object put between the camera and the basket (of any non-pink colour)."""
-    basket_sizes: tuple[tuple[float, float, float], ...] = ()
-    """Outer sizes to draw the basket from, one per frame; empty: the scene's one size."""
-    negative_jitter: bool = False
-    """Jitter the distractors' palette colours (hue +-6 deg, saturation, value) per frame."""
-    random_colour_prob: float = 0.0
-    """Chance that a distractor gets a random non-pink colour instead of a palette one."""
-
-    def __post_init__(self) -> None:
-        for name in ("aim_prob", "absent_prob", "near_distractor_prob", "shadow_prob"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        for name in ("texture_prob", "occluder_prob", "random_colour_prob"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.n_images < 0 or self.width < 8 or self.height < 8:
-            raise ValueError(f"need n_images >= 0 and a frame of at least 8x8, got {self}")
-        if self.n_distractors[0] > self.n_distractors[1]:
-            raise ValueError(f"n_distractors must be (low, high), got {self.n_distractors}")
-        for size in self.basket_sizes:
-            if len(size) != 3 or min(size) <= 0.02:
-                raise ValueError(f"a basket size is (width, depth, height) > 0.02 m, got {size}")
-
-
-#: Basket sizes of the hard set: small, the project's own, large (width, depth, height).
-HARD_BASKET_SIZES: tuple[tuple[float, float, float], ...] = (
-    (0.08, 0.08, 0.055),
-    (0.12, 0.12, 0.08),
-    (0.18, 0.18, 0.11),
-)
-
-
-def hard_config(
-    n_images: int = 300, width: int = 128, height: int = 128, seed: int = 0, **overrides: Any
-) -> DatasetConfig:
-    """The randomised set: other pinks, rooms, lights, occluders, sizes and hard negatives."""
-    settings: dict[str, Any] = {
-        "n_images": n_images,
-        "width": width,
-        "height": height,
-        "seed": seed,
-        "camera_height": (0.2, 0.6),
-        "pitch_deg": (-45.0, -5.0),
-        "pink_hue_deg": (318.0, 342.0),
-        "room_colours": True,
-        "varied_light": True,
-        "light_color_spread": 0.15,
-        "shadow_prob": 0.2,
-        "occluder_prob": 0.35,
-        "basket_sizes": HARD_BASKET_SIZES,
-        "negative_jitter": True,
-        "random_colour_prob": 0.3,
-    }
-    settings.update(overrides)
-    return DatasetConfig(**settings)
-
-
-def hsv_to_rgb(hue_deg: float, sat: float, val: float) -> RGB:
-    """RGB in ``[0, 1]`` of a hue in degrees and a saturation and value in ``[0, 1]``."""
-    r, g, b = colorsys.hsv_to_rgb((hue_deg % 360.0) / 360.0, sat, val)
-    return (float(r), float(g), float(b))
-
-
-def non_pink_rgb(
-    rng: np.random.Generator, sat: tuple[float, float], val: tuple[float, float]
-) -> RGB:
-    """A random colour outside the pink band (greys of any hue are allowed)."""
-    while True:
-        h = float(rng.uniform(0.0, 360.0))
-        s = float(rng.uniform(*sat))
-        lo, hi = PINK_EXCLUSION_DEG
-        if s > 0.15 and (lo <= h <= hi or h <= hi - 360.0):
-            continue
-        return hsv_to_rgb(h, s, float(rng.uniform(*val)))
-
-
-def jitter_rgb(rng: np.random.Generator, rgb: RGB) -> RGB:
-    """A palette colour moved a little in hue, saturation and value (never towards pink)."""
-    h, s, v = colorsys.rgb_to_hsv(*rgb)
-    dh = float(rng.uniform(-6.0, 6.0))
-    hue = h * 360.0 + dh
-    lo, _ = PINK_EXCLUSION_DEG
-    if h * 360.0 < lo <= hue:  # a purple or magenta may not cross into the pink band
-        hue = lo - 1.0
-    s2 = float(np.clip(s + rng.uniform(-0.06, 0.06), 0.0, 1.0))
-    return hsv_to_rgb(hue, s2, float(np.clip(v * rng.uniform(0.75, 1.0), 0.0, 1.0)))
-
-
-def camera_model(
-    rgb: np.ndarray,
-    rng: np.random.Generator,
-    *,
-    white_balance: float = 0.15,
-    gamma: tuple[float, float] = (0.8, 1.25),
-    blur_sigma: float = 0.6,
-    noise: float = 4.0,
-    jpeg_quality: int = 75,
-    gains: tuple[float, float, float] | None = None,
-) -> np.ndarray:
-    """``rgb`` as a cheap real camera might give it, which the renderer never does: each
-    channel's gain off by up to ``white_balance`` (or the given ``gains``: one camera's
-    fixed error), a gamma drawn in ``gamma``, a 3x3 blur of ``blur_sigma`` pixels (0: none),
-    Gaussian noise of ``noise`` grey levels, JPEG."""
-    img = rgb.astype(np.float32) / 255.0
-    drawn = rng.uniform(1.0 - white_balance, 1.0 + white_balance, size=3)
-    img *= np.asarray(drawn if gains is None else gains, dtype=np.float32)
-    img = np.clip(img, 0.0, 1.0) ** float(rng.uniform(*gamma))
-    if blur_sigma > 0.0:
-        img = cv2.GaussianBlur(img, (3, 3), blur_sigma)
-    img = img * 255.0 + rng.normal(0.0, noise, size=img.shape).astype(np.float32)
-    out = np.clip(img, 0, 255).astype(np.uint8)
-    ok, buf = cv2.imencode(
-        ".jpg", cv2.cvtColor(out, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]
-    )
-    decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
-    if decoded is None:
-        raise OSError("JPEG round trip of a camera frame failed")
-    return cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)
-
-
-@dataclass
-class BasketLabel:
-    """Ground truth of one frame (for evaluation only; the detector never sees it).
-
-    ``bearing`` is the horizontal angle of the basket's centre in the camera frame,
-    positive to the left (the detector's convention); ``distance`` is the range from the
-    camera to the centre of the basket's bounding box, metres.
-    """
-
-    index: int
-    rgb_file: str
-    depth_file: str
-    width: int
-    height: int
-    fov_deg: float
-    eye: list[float]
-    yaw: float
-    pitch: float
-    basket_present: bool
-    basket_position: list[float] | None
-    basket_yaw: float | None
-    in_frustum: bool
-    visible_px: int
-    unoccluded_px: int
-    visible_fraction: float
-    visible: bool
-    bearing: float | None
-    distance: float | None
-    bbox: list[int] | None
-    light: dict[str, Any] = field(default_factory=dict)
-    distractors: list[dict[str, Any]] = field(default_factory=list)
-    basket_size: list[float] | None = None
-    """Outer width, depth and height of this frame's basket (``None`` in older sets)."""
-    basket_rgb: list[float] | None = None
-    """This frame's basket colour, RGB in [0, 1] (``None`` in older sets)."""
-    occluder: bool = False
-    """An object was put between the camera and the basket."""
-    room: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def unoccluded_fraction(self) -> float:
-        """Share of the basket's in-frame pixels that no object hides (= ``visible_fraction``)."""
-        return self.visible_fraction
-
-    @staticmethod
-    def from_dict(d: dict[str, Any]) -> BasketLabel:
-        return BasketLabel(**d)
-
-
 class LabelledFrame(NamedTuple):
     """One rendered frame with its truth: ``mask`` is True on the visible basket pixels."""
 
@@ -288,28 +77,6 @@ class LabelledFrame(NamedTuple):
     depth: np.ndarray
     mask: np.ndarray
     label: BasketLabel
-
-
-@dataclass
-class Sample:
-    """One frame read back from disk."""
-
-    rgb: np.ndarray
-    depth: np.ndarray
-    label: BasketLabel
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
-def _write_png(path: Path, img: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise OSError(f"could not encode {path}")
-    _atomic_write_bytes(path, buf.tobytes())
 
 
 class _Generator:
@@ -386,7 +153,7 @@ class _Generator:
         for name, pat in pats.items():
             img = np.clip(pat * 255.0, 0, 255).astype(np.uint8)
             path = folder / f"{name}.png"
-            _write_png(path, np.dstack([img, img, img]))
+            write_png(path, np.dstack([img, img, img]))
             out.append((name, int(pb.loadTexture(str(path), physicsClientId=self.scene.client))))
         return out
 
@@ -691,36 +458,24 @@ def generate_dataset(
     scene_config: SceneConfig | None = None,
 ) -> list[BasketLabel]:
     """Render ``config.n_images`` frames into ``out_dir``; returns the labels."""
-    out = Path(out_dir)
-    (out / "rgb").mkdir(parents=True, exist_ok=True)
-    (out / "depth").mkdir(parents=True, exist_ok=True)
-    labels: list[BasketLabel] = []
-    for rgb, depth, label in generate_frames(config, grid_map, scene_config):
-        _write_png(out / label.rgb_file, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-        mm = np.clip(np.round(depth * 1000.0), 0, 65535).astype(np.uint16)
-        _write_png(out / label.depth_file, mm)
-        labels.append(label)
-    lines = "".join(json.dumps(asdict(lab), allow_nan=False) + "\n" for lab in labels)
-    _atomic_write_bytes(out / "labels.jsonl", lines.encode())
-    _atomic_write_bytes(
-        out / "config.json", json.dumps(asdict(config), indent=2, allow_nan=False).encode()
-    )
-    return labels
+    return write_image_set(out_dir, generate_frames(config, grid_map, scene_config), asdict(config))
 
 
-def load_labels(data_dir: str | os.PathLike[str]) -> list[BasketLabel]:
-    """The labels of a dataset directory, in index order."""
-    path = Path(data_dir) / "labels.jsonl"
-    with path.open() as fh:
-        return [BasketLabel.from_dict(json.loads(line)) for line in fh if line.strip()]
+def render_detect_fps(
+    detector: BasketDetector, width: int, height: int, n: int = 200, fov_deg: float = 60.0
+) -> float:
+    """Frames per second of render (TinyRenderer, no shadow) plus detect, in the room scene.
 
+    The camera stands 1 m from the basket with distractors around it, as in the search.
+    """
+    with Scene(room_map()) as scene:
+        scene.add_basket((2.0, -3.0), 0.3)
+        for i, name in enumerate(("red", "magenta", "orange", "purple", "salmon")):
+            scene.add_distractor((1.7 + 0.15 * i, -2.7), name, shape="box", size=0.08)
+        eye = (1.0, -3.0, 0.35)
 
-def load_samples(data_dir: str | os.PathLike[str]) -> Iterator[Sample]:
-    """Read the frames of a dataset back: RGB uint8 and depth in metres (float32)."""
-    root = Path(data_dir)
-    for label in load_labels(root):
-        bgr = cv2.imread(str(root / label.rgb_file), cv2.IMREAD_COLOR)
-        mm = cv2.imread(str(root / label.depth_file), cv2.IMREAD_UNCHANGED)
-        if bgr is None or mm is None:
-            raise FileNotFoundError(f"missing image of frame {label.index} in {root}")
-        yield Sample(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), mm.astype(np.float32) / 1000.0, label)
+        def step() -> Detection:
+            rgb, _ = render_camera(scene.client, eye, 0.0, -0.3, width, height, fov_deg)
+            return detector.detect(rgb)
+
+        return frames_per_second(step, n)
