@@ -94,9 +94,7 @@ def measure_adoption(seeds: int) -> dict[str, Any]:
     preferred subgoal adopted for good), every method of the tree, its '+ps' rows too."""
     from concurrent.futures import ProcessPoolExecutor
 
-    from ugrl.evaluation import load_eval_config
-
-    config = load_eval_config("configs/eval_peers.yaml")
+    config = _eval_harness()[0]("configs/eval_peers.yaml")
     methods = list(getattr(config, "grid_methods", config.methods))
     jobs = [(method, seed) for method in methods for seed in range(seeds)]
     with ProcessPoolExecutor(max_workers=2) as pool:
@@ -104,9 +102,19 @@ def measure_adoption(seeds: int) -> dict[str, Any]:
     return {m: [e for (mm, _), e in zip(jobs, done, strict=True) if mm == m] for m in methods}
 
 
-def _adoption_run(job: tuple[str, int]) -> int | None:
-    from ugrl.evaluation import load_eval_config, run_one
+def _eval_harness() -> tuple[Any, Any]:
+    """``load_eval_config`` and ``run_one`` of the tree: a package's since the harness was
+    split by concern, one module's before."""
+    try:
+        from ugrl.evaluation.runs import run_one
+        from ugrl.evaluation.schema import load_eval_config
+    except ImportError:
+        from ugrl.evaluation import load_eval_config, run_one  # type: ignore[attr-defined,no-redef]
+    return load_eval_config, run_one
 
+
+def _adoption_run(job: tuple[str, int]) -> int | None:
+    load_eval_config, run_one = _eval_harness()
     method, seed = job
     config = load_eval_config("configs/eval_peers.yaml")
     result: int | None = run_one(config, 0, method, "helpful", seed)["episodes_to_criterion"]

@@ -2,7 +2,7 @@
 learner's greedy policy with the exact optimum of what it learned.
 
 For each seed, the run of ``--method`` under ``--user`` on map ``--map`` (a label of the
-config) is repeated (``ugrl.evaluation.run_traced``: the same record, seed for seed), and
+config) is repeated (``ugrl.evaluation.runs.run_traced``: the same record, seed for seed), and
 then, on the exact option model:
 
 * the start states from which the learner's final greedy policy loops;
@@ -26,7 +26,8 @@ import numpy as np
 from algos.learner import GuidedLearner, policy_table
 from envs.smdp import OptionModel
 from envs.smdp_values import greedy_rollout, q_values
-from ugrl.evaluation import load_eval_config, run_traced
+from ugrl.evaluation.runs import run_traced
+from ugrl.evaluation.schema import load_eval_config
 
 
 def looping_starts(model: OptionModel, table: np.ndarray, gamma: float) -> list[str]:

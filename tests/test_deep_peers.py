@@ -21,13 +21,8 @@ from tests.conftest import config_path
 from ugrl.config import ConfigError, with_learner
 from ugrl.config_checks import load_config
 from ugrl.deep.learner import start_from, trained_agent
-from ugrl.evaluation import (
-    EvalConfig,
-    load_eval_config,
-    run_evaluation,
-    run_grid,
-    run_one,
-)
+from ugrl.evaluation.runs import run_evaluation, run_grid, run_one
+from ugrl.evaluation.schema import EvalConfig, load_eval_config
 from ugrl.experiments.common import Setup, build_setup
 
 SMALL_AGENT = {"learning_starts": 16, "batch_size": 16, "train_freq": 4, "features_dim": 16}

@@ -13,17 +13,11 @@ from envs.simulated_users import AdversarialUser, HelpfulUser, NoisyUser, Sparse
 from envs.users import Decision
 from ugrl.cli import main
 from ugrl.config import ConfigError, RunConfig
-from ugrl.evaluation import (
-    RUN_METRICS,
-    EvalConfig,
-    MissingExtraError,
-    check_run_record,
-    load_eval_config,
-    mean_ci,
-    run_evaluation,
-    run_grid,
-    write_report,
-)
+from ugrl.evaluation.backends import MissingExtraError
+from ugrl.evaluation.report import write_report
+from ugrl.evaluation.runs import run_evaluation, run_grid
+from ugrl.evaluation.schema import RUN_METRICS, EvalConfig, load_eval_config
+from ugrl.evaluation.statistics import check_run_record, mean_ci
 from ugrl.experiments.common import build_setup
 
 TINY = {

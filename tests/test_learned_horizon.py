@@ -14,7 +14,8 @@ from algos.transition import Transition
 from envs.smdp import OptionModel
 from envs.smdp_values import weighted_horizon
 from ugrl.config import EnvConfig, LearnerConfig, MapConfig, RunConfig, UserRewardConfig
-from ugrl.evaluation import EvalConfig, run_one
+from ugrl.evaluation.runs import run_one
+from ugrl.evaluation.schema import EvalConfig
 from ugrl.experiments.common import build_env, build_setup
 
 GAMMA = 0.99

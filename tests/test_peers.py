@@ -23,14 +23,9 @@ from algos.tabular import SMDPQLearner
 from algos.transition import Transition
 from envs.smdp_values import greedy_rollout
 from ugrl.config import RunConfig
-from ugrl.evaluation import (
-    DEEP_METHODS,
-    METHOD_TITLES,
-    EvalConfig,
-    end_training_session,
-    make_learner,
-    run_one,
-)
+from ugrl.evaluation.factories import end_training_session, make_learner
+from ugrl.evaluation.runs import run_one
+from ugrl.evaluation.schema import DEEP_METHODS, METHOD_TITLES, EvalConfig
 from ugrl.experiments.common import build_setup
 
 METHODS = [m for m in METHOD_TITLES if m not in DEEP_METHODS]  # deep: test_deep_peers.py
@@ -321,17 +316,17 @@ def test_tamer_reward_shaping_adds_beta_h_to_the_target() -> None:
 
 
 def test_the_harness_ends_tamers_session_after_the_commanded_episodes(monkeypatch) -> None:
-    import ugrl.evaluation as evaluation
+    import ugrl.evaluation.runs as runs
 
     made: list[Learner] = []
-    real = evaluation.make_learner
+    real = runs.make_learner
 
     def capture(*args, **kwargs):
         learner = real(*args, **kwargs)
         made.append(learner)
         return learner
 
-    monkeypatch.setattr(evaluation, "make_learner", capture)
+    monkeypatch.setattr(runs, "make_learner", capture)
     config = EvalConfig(episodes=6, command_episodes=3, seeds=1)
     run_one(config, 0, "tamer_control", "helpful", seed=0)
     (learner,) = made

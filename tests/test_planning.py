@@ -234,7 +234,8 @@ def test_advise_plans_a_found_route_back_and_counts_only_real_transitions() -> N
 
 def test_a_seeded_advise_planning_run_reproduces_its_posterior() -> None:
     from algos.peers import AdviseLearner
-    from ugrl.evaluation import load_eval_config, run_traced
+    from ugrl.evaluation.runs import run_traced
+    from ugrl.evaluation.schema import load_eval_config
 
     config = load_eval_config(config_path("eval_peers.yaml"))
     small = config.model_copy(update={"episodes": 20, "command_episodes": 8})
@@ -268,7 +269,8 @@ def test_the_bias_row_is_kept_derived() -> None:
 
 
 def test_the_evaluation_runs_each_method_with_and_without_planning() -> None:
-    from ugrl.evaluation import EvalConfig, load_eval_config, run_one, split_method
+    from ugrl.evaluation.runs import run_one
+    from ugrl.evaluation.schema import EvalConfig, load_eval_config, split_method
 
     config = load_eval_config(config_path("eval_peers.yaml"))
     assert set(config.planned_methods) == set(config.methods) and config.learner.planning > 0

@@ -58,7 +58,8 @@ PLANNING_BUDGET = 30
 def bench_learners(updates: int, seed: int = 0) -> dict[str, Any]:
     """Updates per second of every tabular evaluation method on the same random transitions,
     and of ours and plain Q-learning planning ``PLANNING_BUDGET`` backups per update (``+ps``)."""
-    from ugrl.evaluation import PLANNED, EvalConfig, make_learner
+    from ugrl.evaluation.factories import make_learner
+    from ugrl.evaluation.schema import PLANNED, EvalConfig
 
     config = EvalConfig()
     setup = build_setup(RunConfig(map=config.maps[0].map, env=config.env, learner=config.learner))

@@ -9,8 +9,8 @@ included:
    configured default, so tuning never reports a point worse than the default on its own
    objective. A method without hyperparameters of its own runs one trial.
 2. A trial runs the method on ``tuning.maps`` x ``tuning.users`` x ``tuning.seeds`` seeds
-   (from ``tuning.seed_offset``) with the evaluation harness (:func:`ugrl.evaluation.run_grid`)
-   and scores it with the objective fixed before any run:
+   (from ``tuning.seed_offset``) with the evaluation harness
+   (:func:`ugrl.evaluation.runs.run_grid`) and scores it with the objective fixed before any run:
    ``J = mean over users of value kept - loop_penalty * mean over users of the looping
    seeds' share + adherence_weight * adherence under the helpful user`` (each a mean over
    the tuning maps and seeds).
@@ -42,14 +42,9 @@ from pydantic import Field, ValidationError, model_validator
 
 from ugrl.config import ConfigError, Section, load_yaml_model
 from ugrl.deep.tune import _optuna, load_study
-from ugrl.evaluation import (
-    EvalConfig,
-    MapSpec,
-    UserName,
-    method_title,
-    run_grid,
-    write_report,
-)
+from ugrl.evaluation.report import write_report
+from ugrl.evaluation.runs import run_grid
+from ugrl.evaluation.schema import EvalConfig, MapSpec, UserName, method_title
 from ugrl.experiments.common import save_figure, write_json, write_text
 
 TUNED = "@tuned"

@@ -26,7 +26,7 @@ from ugrl.deep.config import DeepRunConfig, held_out_maps, load_deep_config, sty
 from ugrl.deep.generalisation import one_command_generalisation
 from ugrl.deep.report import checkpoint_report, plot_learning_curves, render_report
 from ugrl.deep.rollouts import Curve, GreedyStats, evaluate_deep_agent, nanmean, train_tabular
-from ugrl.evaluation import run_parallel
+from ugrl.evaluation.backends import run_parallel
 from ugrl.experiments.common import write_json, write_text
 
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from ugrl.deep.config import DeepRunConfig
 from ugrl.deep.rollouts import Curve
-from ugrl.evaluation import mean_ci
+from ugrl.evaluation.statistics import mean_ci
 from ugrl.experiments.common import save_figure
 
 

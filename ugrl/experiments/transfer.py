@@ -36,7 +36,8 @@ from envs.rule_users import Rule, disliked_table
 from envs.smdp_values import greedy_rollout
 from envs.users import Decision, NoUser, User
 from ugrl.config import ConfigError, MapConfig, PluginUserConfig, RunConfig
-from ugrl.evaluation import PeerParams, end_training_session, make_deep_learner
+from ugrl.evaluation.factories import end_training_session, make_deep_learner
+from ugrl.evaluation.schema import PeerParams
 from ugrl.experiments.common import Setup, build_setup, carry, save_figure, write_json
 
 PEERS = ("deep_tamer", "deep_advise")

@@ -1,7 +1,7 @@
 """``ugrl evaluate`` and ``ugrl benchmark``: the command-line handlers over the harness.
 
-Apart from :mod:`ugrl.evaluation` so that the harness, which :mod:`ugrl.benchmark` builds
-on, imports no command handler, and the handlers import both.
+Apart from the harness so that the harness, which :mod:`ugrl.benchmark` builds on, imports
+no command handler, and the handlers import both.
 """
 
 from __future__ import annotations
@@ -15,7 +15,9 @@ from pydantic import ValidationError
 
 from ugrl.benchmark import format_benchmark, run_benchmark
 from ugrl.config import ConfigError
-from ugrl.evaluation import EvalConfig, MissingExtraError, load_eval_config, run_evaluation
+from ugrl.evaluation.backends import MissingExtraError
+from ugrl.evaluation.runs import run_evaluation
+from ugrl.evaluation.schema import EvalConfig, load_eval_config
 
 
 def with_overrides(config: EvalConfig, **overrides: Any) -> EvalConfig:
