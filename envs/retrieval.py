@@ -43,7 +43,9 @@ from envs.scene import (
     world_to_cell,
 )
 from envs.smdp import OptionModel, Outcomes, build_option_model
-from perception.basket import BasketDetector, Detection, DetectorConfig, draw_detection
+from perception.basket import BasketDetector, Detection
+from perception.detector_config import DetectorConfig
+from perception.drawing import draw_detection
 
 PHASES: tuple[str, ...] = ("seek", "found", "carry")
 """Task phases: basket not located yet; located from this via point; carried."""

@@ -2,7 +2,7 @@
 
 Without depth the detector's range comes from the basket's apparent size, so it is only as
 good as the size it assumes: a basket 1.5 times the default reads 1.5 times nearer. This
-module inverts the detector's own size model (:func:`perception.basket.size_depth`): in a
+module inverts the detector's own size model (:func:`perception.camera_geometry.size_depth`): in a
 frame where the basket stands at a known range (measured with a tape, or read from a depth
 frame) and is seen square-on, its apparent width gives its width and its apparent area,
 less the part of the top face that the downward view adds, gives its height.
@@ -24,13 +24,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.basket import (
-    CLIP_LEVEL,
-    BasketDetector,
-    DetectorConfig,
-    elevation,
-    size_from_depth,
-)
+from perception.basket import BasketDetector
+from perception.camera_geometry import elevation, size_from_depth
+from perception.detector_config import DetectorConfig
+from perception.glare import CLIP_LEVEL
 
 
 @dataclass(frozen=True)

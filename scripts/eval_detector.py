@@ -41,8 +41,10 @@ import cv2
 import numpy as np
 
 from envs.basket_frames import render_calibration_frame
-from perception.basket import BasketDetector, DetectorConfig, draw_detection
+from perception.basket import BasketDetector
 from perception.calibrate import calibrate_size
+from perception.detector_config import DetectorConfig
+from perception.drawing import draw_detection
 from perception.image_set import Sample, load_labels, load_samples
 from perception.metrics import (
     DetectionReport,
@@ -86,17 +88,25 @@ def _module_at(rev: str, path: str, source: str) -> types.ModuleType:
 
 def baseline_module(rev: str) -> types.ModuleType:
     """``perception/basket.py`` as it was at ``rev``, imported under another name, with the
-    colour model module of that revision (the table's API may differ between revisions)."""
-    source = _git_show(rev, "perception/basket.py")
-    if source is None:
+    modules of ``perception`` it imports as they were at that revision too (the table's API
+    and the detector's parts differ between revisions); one the revision lacks is today's."""
+    if _git_show(rev, "perception/basket.py") is None:
         raise SystemExit(f"perception/basket.py does not exist at {rev}")
-    colour = _git_show(rev, "perception/colour_model.py")
-    if colour is not None:
-        old = _module_at(rev, "perception/colour_model.py", colour)
-        source = source.replace(
-            "from perception.colour_model import", f"from {old.__name__} import"
-        )
-    return _module_at(rev, "perception/basket.py", source)
+    return _perception_at(rev, "basket", {})
+
+
+def _perception_at(rev: str, name: str, loaded: dict[str, types.ModuleType]) -> types.ModuleType:
+    path = f"perception/{name}.py"
+    source = _git_show(rev, path)
+    assert source is not None
+    for dep in sorted(set(re.findall(r"^from perception\.(\w+) import", source, re.MULTILINE))):
+        if dep not in loaded and _git_show(rev, f"perception/{dep}.py") is not None:
+            loaded[dep] = _perception_at(rev, dep, loaded)
+        if dep in loaded:
+            source = source.replace(
+                f"from perception.{dep} import", f"from {loaded[dep].__name__} import"
+            )
+    return _module_at(rev, path, source)
 
 
 def baseline_detector(module: types.ModuleType, rev: str, fov_deg: float) -> Any:

@@ -24,10 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from envs.basket_frames import LabelledFrame, labelled_frames
-from perception.basket import BasketDetector, DetectorConfig
+from perception.basket import BasketDetector
 from perception.camera_model import camera_model
 from perception.colour_model import ColourModel, count_colours, fit_table
 from perception.dataset_config import DatasetConfig, hard_config
+from perception.detector_config import DetectorConfig
 from perception.image_set import Sample
 from perception.metrics import evaluate
 

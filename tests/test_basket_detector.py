@@ -24,14 +24,7 @@ from envs.basket_frames import (
 )
 from envs.retrieval import detection_point
 from envs.scene import DISTRACTOR_COLORS, Scene, SceneConfig, render_frame
-from perception.basket import (
-    MAX_WHITE_FACE_GAIN,
-    BasketDetector,
-    DetectorConfig,
-    draw_detection,
-    fits_brightened_paint,
-    white_balance_table,
-)
+from perception.basket import BasketDetector, white_balance_table
 from perception.calibrate import calibrate_size, estimate_white_balance
 from perception.camera_model import camera_model
 from perception.colour_model import (
@@ -48,6 +41,9 @@ from perception.dataset_config import (
     jitter_rgb,
     non_pink_rgb,
 )
+from perception.detector_config import DetectorConfig
+from perception.drawing import draw_detection
+from perception.glare import MAX_WHITE_FACE_GAIN, fits_brightened_paint
 from perception.image_set import Sample, load_labels, load_samples
 from perception.metrics import (
     ErrorStats,

@@ -20,7 +20,7 @@ refused: the physical robot follows the options' planned paths.
 
 The camera: the env's detector is wrapped (:class:`TappedDetector`), so every frame that
 the robot's perception sees is also offered to the page, with the detector's box drawn
-(:func:`perception.basket.draw_detection`), at most one every ``frame_interval`` seconds
+(:func:`perception.drawing.draw_detection`), at most one every ``frame_interval`` seconds
 (and whenever the detector's verdict changes), JPEG, base64, at most 160 pixels a side.
 The env itself is unchanged.
 """
@@ -47,7 +47,9 @@ from envs.command_log import CommandRecord
 from envs.commands import ActionCommand, Command, CommandError, Discourage, Joystick, Subgoal
 from envs.retrieval import CARRY, PHASES, RetrievalEnv, TaskModel
 from envs.scene import world_to_cell
-from perception.basket import BasketDetector, Detection, DetectorConfig, draw_detection
+from perception.basket import BasketDetector, Detection
+from perception.detector_config import DetectorConfig
+from perception.drawing import draw_detection
 from ugrl.config import RunConfig
 from ugrl.experiments.retrieval import RetrievalExperiment, learn_task_model, make_env
 from ugrl.live.session import EpisodeRecord, Event, LiveSession, Publish, _path, q_digest
