@@ -26,7 +26,8 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.deep_nav import EncodedModel, MapEncoding, observation_space
-from envs.retrieval import CARRY, PHASES, SEEK, RetrievalEnv
+from envs.retrieval import RetrievalEnv
+from envs.retrieval_task import CARRY, PHASES, SEEK
 from envs.smdp import PRIMITIVES, OptionModel
 
 RETRIEVAL_PRIMITIVES: tuple[str, ...] = (*PRIMITIVES, "search", "pickup")

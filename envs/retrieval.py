@@ -8,21 +8,22 @@ line controllers, same paths) plus ``search`` and ``pickup``.
 
 Two executions of one SMDP share the class:
 
-* ``physics=True``: every option runs in a headless PyBullet scene (:mod:`envs.scene`,
-  :mod:`envs.robot`). Navigation follows the option's planned path through the physics;
-  ``search`` scans with the neck until :class:`~perception.basket.BasketDetector` finds the
-  basket in a camera frame; ``pickup`` servos on the detector's bearing and distance and
-  lifts only when the robot's grasp really holds the basket (:meth:`envs.robot.Robot.try_attach`).
-* ``physics=False``: the *task model*: option outcomes and durations from the planned
-  paths and nominal search and pickup times. Tabular learning runs here in milliseconds;
-  the learned table then drives the physical robot.
+* ``physics=True``: every option runs in a headless PyBullet scene
+  (:class:`envs.retrieval_robot.RetrievalRobot`: navigation along the planned path,
+  ``search`` and ``pickup`` on what the detector sees).
+* ``physics=False``: the *task model* (:mod:`envs.retrieval_task`): option outcomes and
+  durations from the planned paths and nominal search and pickup times. Tabular learning
+  runs here in milliseconds; the learned table then drives the physical robot.
+
+This module is the env over both: the episode's starting state (the basket's and the
+distractors' places drawn from the env's generator), masks, refusals, rewards and
+rendering.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -33,291 +34,12 @@ from gymnasium import spaces
 from envs.maps import GridMap
 from envs.navigation import resolve_map
 from envs.rendering import render_rgb
-from envs.robot import TIME_STEP, Robot, RobotConfig, wrap
-from envs.scene import (
-    DISTRACTOR_COLORS,
-    Scene,
-    SceneConfig,
-    camera_axes,
-    cell_to_world,
-    world_to_cell,
-)
-from envs.smdp import OptionModel, Outcomes, build_option_model
-from perception.basket import BasketDetector, Detection
+from envs.retrieval_robot import OptionTrace, RetrievalRobot, via_world_xy
+from envs.retrieval_task import PHASES, SEEK, build_task_model
+from envs.robot import TIME_STEP, Robot, RobotConfig
+from envs.scene import Scene, SceneConfig, cell_to_world, world_to_cell
+from perception.basket import BasketDetector
 from perception.detector_config import DetectorConfig
-from perception.drawing import draw_detection
-
-PHASES: tuple[str, ...] = ("seek", "found", "carry")
-"""Task phases: basket not located yet; located from this via point; carried."""
-SEEK, FOUND, CARRY = range(3)
-
-SEARCH_FAIL_P = 1 / 33
-"""Probability that ``search`` at the basket's via point misses it: calibrated in PyBullet
-(``scripts/calibrate_retrieval.py --seeds 30``: 0 misses in 31 searches, Laplace rule
-``(0 + 1) / (31 + 2)``; ``docs/retrieval.md``)."""
-PICKUP_FAIL_P = 2 / 33
-"""Probability that ``pickup`` fails and the task returns to ``seek``: same runs, 1 failure
-in 31 pickups, ``(1 + 1) / (31 + 2)``."""
-
-#: Colours of the distractors: near pink in hue or saturation, never the basket's pink.
-DISTRACTOR_NAMES: tuple[str, ...] = ("red", "violet", "orange", "magenta", "salmon", "purple")
-
-
-@dataclass(frozen=True, eq=False)
-class TaskModel:
-    """The retrieval SMDP: navigation tables per via point, and the full (via, phase) tables.
-
-    State ``s = phase * n_via + via``; action ``a < 2 * n_via`` is the navigation option of
-    :class:`~envs.smdp.OptionModel` (same index), ``search = 2 n_via``, ``pickup = 2 n_via + 1``.
-    Unlike the navigation model, no via point is terminal for navigation; the goal is
-    ``(start, carry)``.
-    """
-
-    via_names: tuple[str, ...]
-    start: int
-    object_via: int
-    nav_mask: np.ndarray
-    nav_next: np.ndarray
-    nav_duration: np.ndarray
-    paths: dict[tuple[int, int], np.ndarray]
-    mask: np.ndarray
-    next_state: np.ndarray
-    duration: np.ndarray
-    goal_reward: float
-    primitive_names: tuple[str, ...] = ("harmonic", "line")
-    outcomes: Outcomes | None = None
-    """Stochastic outcomes of search and pickup (``None``: they always succeed)."""
-
-    @property
-    def n_via(self) -> int:
-        return len(self.via_names)
-
-    @property
-    def n_states(self) -> int:
-        return len(PHASES) * self.n_via
-
-    @property
-    def n_actions(self) -> int:
-        return 2 * self.n_via + 2
-
-    @property
-    def search(self) -> int:
-        return 2 * self.n_via
-
-    @property
-    def pickup(self) -> int:
-        return 2 * self.n_via + 1
-
-    @property
-    def goal(self) -> int:
-        return self.state(self.start, CARRY)
-
-    def state(self, via: int, phase: int) -> int:
-        return phase * self.n_via + via
-
-    def split(self, state: int) -> tuple[int, int]:
-        """``(via, phase)`` of a state index."""
-        phase, via = divmod(int(state), self.n_via)
-        return via, phase
-
-    def state_name(self, state: int) -> str:
-        via, phase = self.split(state)
-        return f"{self.via_names[via]}/{PHASES[phase]}"
-
-    def state_index(self, name: str) -> int:
-        """The state of a name ``via/phase`` (:meth:`state_name`'s inverse)."""
-        via, _, phase = name.partition("/")
-        if via not in self.via_names or phase not in PHASES:
-            known = ", ".join(self.via_names)
-            raise KeyError(
-                f"unknown state {name!r}: want VIA/PHASE, VIA in {known}, PHASE in {PHASES}"
-            )
-        return self.state(self.via_names.index(via), PHASES.index(phase))
-
-    def option_model(self) -> OptionModel:
-        """The task SMDP as an :class:`~envs.smdp.OptionModel` (states ``via/phase``), for
-        exact values, ``W`` and ``H_w`` (:mod:`envs.smdp_values`)."""
-        return OptionModel(
-            state_names=tuple(self.state_name(s) for s in range(self.n_states)),
-            mask=self.mask,
-            next_state=self.next_state,
-            duration=self.duration,
-            start=self.state(self.start, SEEK),
-            goal=self.goal,
-            goal_reward=self.goal_reward,
-            outcomes=self.outcomes,
-            action_labels=tuple(self.action_name(a) for a in range(self.n_actions)),
-        )
-
-    def sample(self, state: int, action: int, rng: np.random.Generator) -> tuple[int, float]:
-        """One outcome ``(next state, duration)`` of an applicable option (task model)."""
-        if self.outcomes is None:
-            return int(self.next_state[state, action]), float(self.duration[state, action])
-        return self.outcomes.sample(state, action, rng)
-
-    def action_name(self, action: int) -> str:
-        if action == self.search:
-            return "search"
-        if action == self.pickup:
-            return "pickup"
-        primitive, target = divmod(int(action), self.n_via)
-        return f"{self.primitive_names[primitive]}->{self.via_names[target]}"
-
-
-def build_task_model(
-    gmap: GridMap,
-    object_via: str = "via-005",
-    clearance: float = 1.0,
-    option_range: float = 30.0,
-    speed: float = 1.0,
-    goal_reward: float = 1.0,
-    search_found_duration: float = 8.0,
-    search_fail_duration: float = 14.0,
-    pickup_duration: float = 12.0,
-    search_fail_p: float = SEARCH_FAIL_P,
-    pickup_fail_p: float = PICKUP_FAIL_P,
-) -> TaskModel:
-    """The retrieval SMDP on ``gmap``, from the navigation option model of the same map.
-
-    ``search`` at the object's via point misses with ``search_fail_p`` (taking
-    ``search_fail_duration``, phase stays ``seek``) and ``pickup`` fails with
-    ``pickup_fail_p`` (back to ``seek``); ``next_state``/``duration`` hold the nominal
-    (successful) outcome, ``outcomes`` both.
-
-    :func:`~envs.smdp.build_option_model` makes its goal terminal, so it is built twice
-    (goal at ``object_via`` and goal at the start) and each via point takes its row from the
-    model in which it is not terminal: the paths come from the same controllers and supervisor.
-    Durations are in the navigation model's time unit (one cell at ``speed``).
-    """
-    for name, p in (("search_fail_p", search_fail_p), ("pickup_fail_p", pickup_fail_p)):
-        if not 0.0 <= p < 1.0:
-            raise ValueError(f"{name} must be in [0, 1), got {p}")
-    start = gmap.index_of(gmap.start)
-    obj = gmap.index_of(object_via)
-    if obj == start:
-        raise ValueError(f"the object's via point {object_via!r} is the start")
-    to_obj = build_option_model(
-        dataclasses.replace(gmap, goal=object_via), clearance, option_range, speed, goal_reward
-    )
-    alt_goal = next(name for name in gmap.via_names if name not in (object_via,))
-    if alt_goal == object_via:
-        raise ValueError("the map needs at least two via points")
-    other = build_option_model(
-        dataclasses.replace(gmap, start=object_via, goal=alt_goal),
-        clearance,
-        option_range,
-        speed,
-        goal_reward,
-    )
-    n = len(gmap.via_names)
-    nav_mask = to_obj.mask.copy()
-    nav_next = to_obj.next_state.copy()
-    nav_duration = to_obj.duration.copy()
-    paths = dict(to_obj.paths)
-    donor: OptionModel = other
-    nav_mask[obj], nav_next[obj], nav_duration[obj] = (
-        donor.mask[obj],
-        donor.next_state[obj],
-        donor.duration[obj],
-    )
-    for (src, act), path in donor.paths.items():
-        if src == obj:
-            paths[(src, act)] = path
-
-    n_s, n_a = len(PHASES) * n, 2 * n + 2
-    mask = np.zeros((n_s, n_a), dtype=bool)
-    next_state = np.full((n_s, n_a), -1, dtype=np.int64)
-    duration = np.zeros((n_s, n_a))
-    search, pickup = 2 * n, 2 * n + 1
-    prob = np.zeros((n_s, n_a, 2))
-    out_next = np.full((n_s, n_a, 2), -1, dtype=np.int64)
-    out_duration = np.zeros((n_s, n_a, 2))
-    for via in range(n):
-        for phase in range(len(PHASES)):
-            s = phase * n + via
-            if phase == CARRY and via == start:
-                continue  # the goal is terminal
-            after = CARRY if phase == CARRY else SEEK  # moving away loses the sighting
-            for a in np.flatnonzero(nav_mask[via]):
-                mask[s, a] = True
-                next_state[s, a] = after * n + int(nav_next[via, a])
-                duration[s, a] = nav_duration[via, a]
-            if phase == SEEK:
-                mask[s, search] = True
-                found = via == obj
-                next_state[s, search] = (FOUND if found else SEEK) * n + via
-                duration[s, search] = search_found_duration if found else search_fail_duration
-            if phase == FOUND:
-                mask[s, pickup] = True
-                next_state[s, pickup] = CARRY * n + via
-                duration[s, pickup] = pickup_duration
-    prob[..., 0] = mask
-    out_next[..., 0], out_duration[..., 0] = next_state, duration
-    failures = [
-        (SEEK, search, search_fail_p, search_fail_duration),
-        (FOUND, pickup, pickup_fail_p, pickup_duration),
-    ]
-    for phase, option, p, tau in failures:
-        s = phase * n + obj
-        prob[s, option] = (1.0 - p, p)
-        out_next[s, option, 1], out_duration[s, option, 1] = SEEK * n + obj, tau
-    return TaskModel(
-        via_names=gmap.via_names,
-        start=start,
-        object_via=obj,
-        nav_mask=nav_mask,
-        nav_next=nav_next,
-        nav_duration=nav_duration,
-        paths=paths,
-        mask=mask,
-        next_state=next_state,
-        duration=duration,
-        goal_reward=goal_reward,
-        outcomes=Outcomes(prob, out_next, out_duration),
-    )
-
-
-# -- perception helpers (no ground truth) ------------------------------------------------
-
-
-def detection_point(
-    det: Detection,
-    eye: np.ndarray,
-    yaw: float,
-    pitch: float,
-    width: int,
-    height: int,
-    fov_deg: float,
-) -> np.ndarray:
-    """World ``(x, y, z)`` of a detection: its centre from depth when it has one, else the
-    ray through its centroid, scaled by its range (the visible part's centroid is not the
-    centre's direction in a close, steep view: depth knows better).
-
-    Only the detection and the camera's own pose (the robot's proprioception) are used.
-    """
-    assert det.centroid is not None and det.distance is not None
-    forward, right, up = camera_axes(yaw, pitch)
-    if det.position is not None:
-        x, y, z = det.position
-        return np.asarray(eye) + x * right - y * up + z * forward
-    f = (height / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
-    du = (det.centroid[0] - width / 2.0) / f
-    dv = (det.centroid[1] - height / 2.0) / f
-    ray = forward + du * right - dv * up
-    return np.asarray(eye) + det.distance * ray / np.linalg.norm(ray)
-
-
-@dataclass
-class OptionTrace:
-    """What one physically executed option did."""
-
-    name: str
-    success: bool
-    reason: str
-    sim_steps: int
-    trajectory: list[tuple[float, float]] = field(default_factory=list)
-    detections: list[dict[str, Any]] = field(default_factory=list)
-    frames: list[tuple[str, np.ndarray]] = field(default_factory=list)
 
 
 class RetrievalEnv(gym.Env[np.int64, np.int64]):
@@ -432,7 +154,7 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
         self.action_space = spaces.Discrete(self.model.n_actions)
         self.basket_size = basket_size
         self.camera_depth = camera_depth
-        self.detector = BasketDetector(
+        self._detector = BasketDetector(
             DetectorConfig(
                 basket_width_m=basket_size[0],
                 basket_height_m=basket_size[2],
@@ -446,13 +168,11 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
                 for path in self.model.paths.values()
             ]
         )
-        self.scene: Scene | None = None
-        self.robot: Robot | None = None
-        self._distractor_ids: list[int] = []
+        self.physical: RetrievalRobot | None = None
+        """The scene, robot and detector of physical episodes (built on the first one)."""
         self.state = self.model.state(self.model.start, SEEK)
         self.options_taken = 0
         self.traces: list[OptionTrace] = []
-        self.sighting: np.ndarray | None = None
         self.basket_xy = np.zeros(2)
 
     # -- set-up ------------------------------------------------------------------------------
@@ -461,9 +181,37 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
         return SceneConfig().cell_size
 
     def via_xy(self, via: int) -> np.ndarray:
-        return np.asarray(
-            cell_to_world(self.gmap.via_points[self.model.via_names[via]], self.cell_size)
-        )
+        return via_world_xy(self.gmap, self.model, via, self.cell_size)
+
+    @property
+    def detector(self) -> BasketDetector:
+        """What physical episodes see the basket with (the live page taps it)."""
+        return self._detector
+
+    @detector.setter
+    def detector(self, detector: BasketDetector) -> None:
+        self._detector = detector
+        if self.physical is not None:
+            self.physical.detector = detector
+
+    @property
+    def scene(self) -> Scene | None:
+        """The PyBullet scene of physical episodes (``None`` before the first one)."""
+        return None if self.physical is None else self.physical.scene
+
+    @property
+    def robot(self) -> Robot | None:
+        return None if self.physical is None else self.physical.robot
+
+    @property
+    def sighting(self) -> np.ndarray | None:
+        """Where this episode's last successful search saw the basket (world ``x, y, z``)."""
+        return None if self.physical is None else self.physical.sighting
+
+    @property
+    def frames(self) -> list[tuple[str, np.ndarray]]:
+        """This episode's annotated camera frames (physical, with ``record_frames``)."""
+        return [] if self.physical is None else self.physical.frames
 
     def _time_units(self, sim_steps: int) -> float:
         """Simulated time in the SMDP's unit: one cell at ``speed``, at the nominal speed."""
@@ -497,17 +245,6 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
             return xy
         raise RuntimeError("no free place for an object near the via point")
 
-    def _build_scene(self) -> None:
-        self.scene = Scene(self.gmap, SceneConfig(basket_size=self.basket_size))
-        self.robot = Robot(self.scene, self.robot_config)
-        self.scene.add_basket((0.0, 0.0))
-        # the patient in bed near the start (a static body, for the eye; off the paths)
-        sx, sy = self.via_xy(self.model.start)
-        bed = self.scene.add_distractor((sx, sy - 0.45), "blue", size=0.2)
-        self._patient = bed
-        for _ in range(self.n_distractors):
-            self._distractor_ids.append(self.scene.add_distractor((0.0, -50.0), "red", size=0.08))
-
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.int64, dict[str, Any]]:
@@ -515,8 +252,6 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
         self.state = self._start_state((options or {}).get("state"))
         self.options_taken = 0
         self.traces = []
-        self.frames: list[tuple[str, np.ndarray]] = []
-        self.sighting = None
         obj_xy = self.via_xy(self.model.object_via)
         # off every planned path, so that arriving robots do not push it away
         self.basket_xy = self._free_xy(obj_xy, self.basket_distance, 3.0, [], 0.0, 0.2)
@@ -527,20 +262,21 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
             xy = self._free_xy(obj_xy, (0.6, 1.4), 2.0, placed, 0.4, 0.25)
             placed.append(xy)
             distractor_xy.append(xy)
+        if self.physical is not None:
+            self.physical.clear()
         if self.physics:
-            if self.scene is None:
-                self._build_scene()
-            assert self.scene is not None and self.robot is not None
-            self.robot.place(
-                self.via_xy(self.model.start), float(self.np_random.uniform(-math.pi, math.pi))
-            )
-            self.scene.place_basket(self.basket_xy, basket_yaw)
-            for body, xy in zip(self._distractor_ids, distractor_xy, strict=True):
-                colour = DISTRACTOR_NAMES[int(self.np_random.integers(len(DISTRACTOR_NAMES)))]
-                self.scene.move(body, (xy[0], xy[1], 0.04), float(self.np_random.uniform(-3, 3)))
-                self.scene.recolor(body, DISTRACTOR_COLORS[colour])
-            self.robot.steps = 0
-            self.robot.stop(24)
+            if self.physical is None:
+                self.physical = RetrievalRobot(
+                    self.gmap,
+                    self.model,
+                    self.robot_config,
+                    self.detector,
+                    basket_size=self.basket_size,
+                    camera_depth=self.camera_depth,
+                    distractors=self.n_distractors,
+                    record_frames=self.record_frames,
+                )
+            self.physical.place(self.basket_xy, basket_yaw, distractor_xy, self.np_random)
         return np.int64(self.state), {"action_mask": self.action_masks(), "phase": PHASES[SEEK]}
 
     def _start_state(self, name: str | None) -> int:
@@ -587,7 +323,8 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
             self.state = int(m.next_state[source, action])
             info["duration"] = float(m.duration[source, action])
         else:
-            trace = self._execute(action, via, phase)
+            assert self.physical is not None
+            trace, self.state = self.physical.execute(action, via, phase)
             self.traces.append(trace)
             info.update(
                 success=trace.success,
@@ -607,236 +344,12 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
         info["action_mask"] = self.action_masks()
         return np.int64(self.state), reward, terminated, truncated, info
 
-    def _execute(self, action: int, via: int, phase: int) -> OptionTrace:
-        m = self.model
-        assert self.robot is not None
-        before = self.robot.steps
-        if action == m.search:
-            trace = self._search(via)
-            self.state = m.state(via, FOUND if trace.success else SEEK)
-        elif action == m.pickup:
-            trace = self._pickup(via)
-            self.state = m.state(via, CARRY if trace.success else SEEK)
-        else:
-            trace = self._navigate(action, via)
-            target = int(m.nav_next[via, action])
-            if not trace.success:  # stuck: the state is where the robot is
-                target = self._nearest_via()
-            if phase == CARRY and not self._carrying():
-                trace.success, trace.reason = False, "the basket was dropped on the way"
-                phase = SEEK
-            self.state = m.state(target, CARRY if phase == CARRY else SEEK)
-        trace.sim_steps = self.robot.steps - before
-        return trace
-
-    def _carrying(self) -> bool:
-        assert self.robot is not None and self.scene is not None
-        return self.robot.held is not None and self.scene.basket_pose()[0][2] > 0.1
-
-    def _nearest_via(self) -> int:
-        assert self.robot is not None
-        xy, _ = self.robot.pose()
-        return int(
-            np.argmin([np.linalg.norm(self.via_xy(v) - xy) for v in range(self.model.n_via)])
-        )
-
-    def _navigate(self, action: int, via: int) -> OptionTrace:
-        assert self.robot is not None
-        robot = self.robot
-        path = self.model.paths[(via, action)]
-        world = np.array([cell_to_world(c, self.cell_size) for c in path])
-        robot.set_head(0.0, 0.0)
-        traj: list[tuple[float, float]] = []
-        ok = self._follow(world, traj)
-        trace = OptionTrace(
-            self.model.action_name(action),
-            ok,
-            "" if ok else "the robot did not reach the via point (blocked)",
-            0,
-            traj,
-        )
-        return trace
-
-    def _follow(
-        self, world: np.ndarray, traj: list[tuple[float, float]], reverse: bool = False
-    ) -> bool:
-        assert self.robot is not None
-        return self.robot.follow_path(
-            world, reverse=reverse, on_step=lambda xy: traj.append((float(xy[0]), float(xy[1])))
-        )
-
-    def _look(self, label: str, trace: OptionTrace) -> tuple[Detection, np.ndarray | None]:
-        """One head-camera frame through the detector; the sighting's world point if found."""
-        assert self.robot is not None
-        frame = self.robot.capture()
-        depth = frame.depth if self.camera_depth else None
-        det = self.detector.detect(frame.rgb, depth, camera_pitch=frame.pose.pitch)
-        point = None
-        if det.found:
-            point = detection_point(
-                det,
-                frame.pose.eye,
-                frame.pose.yaw,
-                frame.pose.pitch,
-                self.camera_size,
-                self.camera_size,
-                self.robot_config.fov_deg,
-            )
-        neck, head = self.robot.neck()
-        trace.detections.append(
-            {
-                "label": label,
-                "found": det.found,
-                "bearing": det.bearing,
-                "distance": det.distance,
-                "confidence": det.confidence,
-                "bbox": list(det.bbox) if det.bbox else None,
-                "neck": neck,
-                "head": head,
-            }
-        )
-        if self.record_frames:
-            trace.frames.append((label, draw_detection(frame.rgb, det)))
-        return det, point
-
-    def _search(self, via: int) -> OptionTrace:
-        """Scan with the neck (and one half turn of the body) until the basket is seen."""
-        assert self.robot is not None
-        robot = self.robot
-        trace = OptionTrace("search", False, "no basket in a full scan", 0)
-        pitch = math.radians(-30.0)
-        quarter = math.pi / 4.0
-        views = [
-            (0, 0.0),
-            (0, quarter),
-            (0, 2 * quarter),
-            (0, -quarter),
-            (0, -2 * quarter),
-            (1, 0.0),
-            (1, quarter),
-            (1, -quarter),
-        ]
-        _, yaw0 = robot.pose()
-        turned = 0
-        for k, (half_turn, neck) in enumerate(views):
-            if half_turn != turned:
-                robot.set_head(0.0, pitch)
-                robot.turn_to(wrap(yaw0 + math.pi))
-                turned = half_turn
-            robot.set_head(neck, pitch)
-            robot.settle_head()
-            det, point = self._look(f"search-{k}", trace)
-            if det.found and point is not None:
-                # centre the gaze on it and look again (the neck angle is what pickup uses)
-                robot.set_head(robot.neck()[0] + det.bearing, pitch)
-                robot.settle_head()
-                det2, point2 = self._look(f"search-{k}-centred", trace)
-                if det2.found and point2 is not None:
-                    det, point = det2, point2
-                self.sighting = point
-                trace.success, trace.reason = True, "basket found"
-                break
-        self._save_frames(trace)
-        return trace
-
-    def _save_frames(self, trace: OptionTrace) -> None:
-        if self.record_frames:
-            self.frames.extend(trace.frames)
-
-    def _pickup(self, via: int) -> OptionTrace:
-        """Turn by the neck angle, servo on bearing and range, lift; then back to the via point."""
-        assert self.robot is not None and self.scene is not None
-        robot, cfg = self.robot, self.robot_config
-        trace = OptionTrace("pickup", False, "", 0)
-        traj: list[tuple[float, float]] = []
-        # 1. the body turns to where the neck looks (neck angle + the detector's bearing)
-        neck, head = robot.neck()
-        _, yaw = robot.pose()
-        det, point = self._look("pickup-start", trace)
-        offset = neck + (det.bearing if det.found else 0.0)
-        robot.set_head(0.0, head)
-        robot.turn_to(wrap(yaw + offset))
-        # 2. visual servo: close the distance and centre the basket on the body's axis
-        lost, good = 0, 0
-        deadline = robot.steps + int(20.0 / TIME_STEP)
-        frame_every = 8
-        k = 0
-        while robot.steps < deadline:
-            det, point = self._look(f"pickup-{k}", trace) if k % 10 == 0 else self._look_quiet()
-            k += 1
-            if not det.found or point is None:
-                lost += 1
-                if lost > 40:
-                    trace.reason = "lost sight of the basket"
-                    break
-                robot.drive(-0.05, 0.0, frame_every)
-                continue
-            lost = 0
-            # head tracks the basket: neck on the bearing, pitch on the vertical offset
-            n_now, h_now = robot.neck()
-            assert det.centroid is not None
-            f = (self.camera_size / 2.0) / math.tan(math.radians(cfg.fov_deg) / 2.0)
-            dv = (det.centroid[1] - self.camera_size / 2.0) / f
-            robot.set_head(n_now + 0.5 * det.bearing, h_now - 0.5 * math.atan(dv))
-            xy, yaw = robot.pose()
-            d = point[:2] - xy
-            bx = d[0] * math.cos(yaw) + d[1] * math.sin(yaw)
-            by = -d[0] * math.sin(yaw) + d[1] * math.cos(yaw)
-            ex = bx - cfg.grasp_distance
-            heading = math.atan2(by, bx)
-            if abs(ex) < 0.01 and abs(by) < 0.006:
-                good += 1
-                if good >= 3:
-                    break
-                robot.stop(frame_every)
-                continue
-            good = 0
-            v = float(np.clip(2.5 * ex, -0.25, 0.25)) * max(0.0, math.cos(heading)) ** 2
-            if abs(heading) > math.radians(25):
-                v = min(v, 0.0) if ex < 0 else 0.0
-            robot.drive(v, 3.0 * heading, frame_every)
-            here = robot.pose()[0]
-            traj.append((float(here[0]), float(here[1])))
-        else:
-            trace.reason = "alignment timed out"
-        robot.stop(12)
-        # 3. lift with the head: the world decides whether the grasp holds
-        if not trace.reason:
-            ok, why = robot.try_attach(self.scene.basket_id)  # type: ignore[arg-type]
-            if ok:
-                robot.lift()
-                if self._carrying():
-                    trace.success, trace.reason = True, "basket lifted"
-                else:
-                    trace.reason = "basket slipped while lifting"
-                    robot.release()
-            else:
-                trace.reason = f"grasp failed: {why}"
-        self._look("pickup-end", trace)
-        # 4. back to the via point (reversing along the approach)
-        robot.set_head(0.0, 0.0)
-        xy, _ = robot.pose()
-        back = np.array([xy, self.via_xy(via)])
-        self._follow(back, traj, reverse=True)
-        trace.trajectory = traj
-        self._save_frames(trace)
-        return trace
-
-    def _look_quiet(self) -> tuple[Detection, np.ndarray | None]:
-        quiet = OptionTrace("", False, "", 0)
-        saved = self.record_frames
-        self.record_frames = False
-        try:
-            return self._look("", quiet)
-        finally:
-            self.record_frames = saved
-
     # -- output ------------------------------------------------------------------------------
     def render(self) -> Any:
         if self.render_mode != "rgb_array":
             return None
-        if self.physics and self.robot is not None:
-            robot_cell = world_to_cell(self.robot.pose()[0], self.cell_size)
+        if self.physics and self.physical is not None:
+            robot_cell = world_to_cell(self.physical.robot.pose()[0], self.cell_size)
         else:
             robot_cell = self.gmap.via_points[self.model.via_names[self.model.split(self.state)[0]]]
         paths = [
@@ -847,8 +360,6 @@ class RetrievalEnv(gym.Env[np.int64, np.int64]):
         return render_rgb(self.gmap, robot_cell, paths)
 
     def close(self) -> None:
-        if self.scene is not None:
-            self.scene.close()
-        self.scene = None
-        self.robot = None
-        self._distractor_ids = []
+        if self.physical is not None:
+            self.physical.close()
+        self.physical = None

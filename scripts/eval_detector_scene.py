@@ -55,7 +55,7 @@ from ugrl.experiments.common import write_json
 from ugrl.experiments.retrieval import make_env
 
 SEARCH_PITCH = math.radians(-30.0)
-"""The head pitch of the task's scan (``RetrievalEnv._search``)."""
+"""The head pitch of the task's scan (``RetrievalRobot._search``)."""
 NECK_ANGLES = (0.0, math.pi / 4.0, -math.pi / 4.0, math.pi / 2.0, -math.pi / 2.0)
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from algos.bounds import UserRewardBounds
 from algos.certify import certify
 from envs.random_smdp import random_model
-from envs.retrieval import PICKUP_FAIL_P, SEARCH_FAIL_P, build_task_model
+from envs.retrieval_task import PICKUP_FAIL_P, SEARCH_FAIL_P, build_task_model
 from envs.smdp import OptionModel
 from envs.smdp_values import task_horizon, task_q_values, uncovered_states, weighted_horizon
 from ugrl.cli import CONFIG_DIR

@@ -22,7 +22,7 @@ from envs.basket_frames import (
     render_calibration_frame,
     room_map,
 )
-from envs.retrieval import detection_point
+from envs.retrieval_robot import detection_point
 from envs.scene import DISTRACTOR_COLORS, Scene, SceneConfig, render_frame
 from perception.basket import BasketDetector, white_balance_table
 from perception.calibrate import calibrate_size, estimate_white_balance

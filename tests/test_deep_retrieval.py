@@ -16,7 +16,8 @@ from algos.tabular import SMDPQLearner
 from algos.transition import Transition
 from envs.deep_nav import SLOT_FEATURES
 from envs.deep_retrieval import PICKUP, SEARCH, DeepRetrievalEnv
-from envs.retrieval import CARRY, FOUND, SEEK, RetrievalEnv
+from envs.retrieval import RetrievalEnv
+from envs.retrieval_task import CARRY, FOUND, SEEK
 from envs.smdp_values import greedy_rollout
 from ugrl.config import ConfigError, RunConfig, with_learner
 from ugrl.experiments.retrieval import RetrievalExperiment, learn_task_model, task_learner

@@ -14,7 +14,8 @@ from gymnasium.utils.env_checker import check_env
 import envs  # noqa: F401  (registers the envs)
 from algos.tabular import SMDPQLearner
 from envs.maps import GridMap, bundled_map
-from envs.retrieval import CARRY, FOUND, SEEK, RetrievalEnv, build_task_model
+from envs.retrieval import RetrievalEnv
+from envs.retrieval_task import CARRY, FOUND, SEEK, build_task_model
 from envs.robot import Robot
 from envs.scene import Scene, cell_to_world
 from ugrl.config import RunConfig

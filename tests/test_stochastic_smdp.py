@@ -206,7 +206,8 @@ def test_q_values_take_the_expectation_over_outcomes() -> None:
 
 def test_retrieval_task_model_has_calibrated_failures() -> None:
     from envs.maps import bundled_map
-    from envs.retrieval import FOUND, PICKUP_FAIL_P, SEEK, RetrievalEnv, build_task_model
+    from envs.retrieval import RetrievalEnv
+    from envs.retrieval_task import FOUND, PICKUP_FAIL_P, SEEK, build_task_model
 
     env = RetrievalEnv(physics=False, sample_outcomes=True)
     m = env.model

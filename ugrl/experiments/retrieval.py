@@ -22,7 +22,8 @@ import numpy as np
 from algos.learner import GuidedLearner
 from algos.tabular import SMDPQLearner
 from algos.transition import Transition
-from envs.retrieval import CARRY, PHASES, RetrievalEnv, TaskModel
+from envs.retrieval import RetrievalEnv
+from envs.retrieval_task import CARRY, PHASES, TaskModel
 from envs.scene import world_to_cell
 from ugrl.config import RetrievalExperiment, RunConfig, resolve_map
 from ugrl.experiments.common import plot_map, save_figure, write_json

@@ -45,7 +45,8 @@ from algos.transition import Transition
 from algos.user_reward import TabularUserReward
 from envs.command_log import CommandRecord
 from envs.commands import ActionCommand, Command, CommandError, Discourage, Joystick, Subgoal
-from envs.retrieval import CARRY, PHASES, RetrievalEnv, TaskModel
+from envs.retrieval import RetrievalEnv
+from envs.retrieval_task import CARRY, PHASES, TaskModel
 from envs.scene import world_to_cell
 from perception.basket import BasketDetector, Detection
 from perception.detector_config import DetectorConfig
