@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 PACKAGES := envs algos perception ugrl
 PYTEST_WORKERS ?= 2
 
-.PHONY: setup browser demo test lint typecheck unit package fuzz report mutation clean
+.PHONY: setup browser demo test lint typecheck fast unit integration package fuzz report mutation clean
 
 setup: $(STAMP)
 
@@ -35,10 +35,18 @@ lint: setup
 typecheck: setup
 	$(BIN)/mypy
 
-unit: setup
+# The fast suite, and its two groups (tests/conftest.py marks each test unit or
+# integration from what it imports: envs, algos and perception alone, or through ugrl).
+fast: setup
 	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) -m "not slow"
 
-test: lint typecheck unit
+unit: setup
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) -m "unit and not slow"
+
+integration: setup
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) -m "integration and not slow"
+
+test: lint typecheck fast
 
 # The wheel, built offline, installed into a fresh venv that borrows .venv's dependencies,
 # then `ugrl guarantee` and `ugrl reproduce subgoal` from another folder (about a minute).

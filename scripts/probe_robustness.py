@@ -30,15 +30,16 @@ from typing import Any
 
 import yaml
 
-TINY: dict[str, Any] = {
-    "seed": 0,
-    "maps": {"train": [{"generate": {"size": 20, "seed": 0}}]},
-    "env": {"max_options": 8, "random_start": True, "max_via": 8, "grid_size": 8},
-    "agent": {"buffer_size": 100, "learning_starts": 8, "target_update_interval": 20},
-    "user": {"kind": "random", "probability": 0.3},
-    "train": {"total_timesteps": 48, "checkpoint_every": 16, "log_interval": 100},
-    "evaluate": {"eval_every": 1000},
-}
+DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
+"""Inputs this script shares with the tests (read from this checkout, not ``--repo``)."""
+TINY: dict[str, Any] = yaml.safe_load((DATA / "tiny_deep_run.yaml").read_text(encoding="utf-8"))
+
+LOAD_CONFIG = (
+    "try:\n    from ugrl.config_checks import load_config\n"
+    "except ImportError:  # a tree whose config module still checks\n"
+    "    from ugrl.config import load_config\n"
+)
+"""The loader of a tree, before or after reading and checking a config were two steps."""
 
 KILL_DRIVER = """
 import os, sys
@@ -60,7 +61,10 @@ SESSION_MAKER = """
 import sys
 from pathlib import Path
 from envs.commands import Subgoal
-from ugrl.config_checks import load_config
+try:
+    from ugrl.config_checks import load_config
+except ImportError:  # a tree whose config module still checks
+    from ugrl.config import load_config
 from ugrl.live.session import LiveSession
 config = load_config("configs/paper.yaml")
 session = LiveSession(config, Path(sys.argv[1]), pace=0)
@@ -73,7 +77,10 @@ WEBSOCKET = """
 import json, sys
 from pathlib import Path
 from starlette.testclient import TestClient
-from ugrl.config_checks import load_config
+try:
+    from ugrl.config_checks import load_config
+except ImportError:  # a tree whose config module still checks
+    from ugrl.config import load_config
 from ugrl.live.server import create_app
 from ugrl.live.session import LiveSession
 session = LiveSession(load_config("configs/paper.yaml"), Path(sys.argv[1]), pace=0)
@@ -100,7 +107,10 @@ QUEUE = """
 import sys
 from pathlib import Path
 from envs.commands import Subgoal
-from ugrl.config_checks import load_config
+try:
+    from ugrl.config_checks import load_config
+except ImportError:  # a tree whose config module still checks
+    from ugrl.config import load_config
 from ugrl.live.session import LiveSession
 session = LiveSession(load_config("configs/paper.yaml"), Path(sys.argv[1]), pace=0)
 refused = 0
@@ -358,8 +368,8 @@ def options(p: Probe) -> None:
     for pace in ("inf", "nan"):
         code = (
             "import sys, time\nfrom pathlib import Path\n"
-            "from ugrl.config_checks import load_config\n"
-            "from ugrl.live.session import LiveSession\n"
+            + LOAD_CONFIG
+            + "from ugrl.live.session import LiveSession\n"
             f"s = LiveSession(load_config('configs/paper.yaml'), Path(sys.argv[1]), pace=float('{pace}'))\n"  # noqa: E501
             "s.start(); s.request_task(); time.sleep(4)\n"
             "print('loop thread alive:', s._thread.is_alive(), '| episodes done:', len(s.episodes))\n"  # noqa: E501
@@ -440,30 +450,17 @@ def queue(p: Probe) -> None:
     )
 
 
-CLOSET = """name: closet
-start: start
-goal: goal
-via: start 15 3
-via: mid 10 6
-via: goal 3 5
-via: closet 3 14
-via: closet2 4 17
-grid:
-""" + "\n".join(
-    "#" * 20
-    if r in (0, 19)
-    else ("#" + "." * 11 + "#" + "." * 6 + "#" if r < 7 else "#" + "." * 11 + "#" * 8)
-    if r < 8
-    else "#" + "." * 18 + "#"
-    for r in range(20)
-)
+CLOSET = (DATA / "closet.txt").read_text(encoding="utf-8").removesuffix("\n")
 """A room with a walled-in closet: no route of options from the start reaches ``closet``."""
 
 
 UNCHECKED_SUBGOAL = """
 import sys
 from pathlib import Path
-from ugrl.config_checks import load_config
+try:
+    from ugrl.config_checks import load_config
+except ImportError:  # a tree whose config module still checks
+    from ugrl.config import load_config
 from ugrl.experiments.subgoal import run_subgoal
 try:
     config = load_config(sys.argv[1], check_via_points=False)
@@ -610,7 +607,10 @@ BIG_FRAME = """
 import json, sys
 from pathlib import Path
 from websockets.sync.client import connect
-from ugrl.config_checks import load_config
+try:
+    from ugrl.config_checks import load_config
+except ImportError:  # a tree whose config module still checks
+    from ugrl.config import load_config
 from ugrl.live.server import LiveServer
 server = LiveServer(load_config("configs/paper.yaml"), Path(sys.argv[1]), port=0, pace=0)
 server.start()

@@ -1,6 +1,18 @@
-"""Shared fixtures: the bundled default map's env and a small run config."""
+"""Shared fixtures (the bundled default map's env, a small run config) and the test groups.
+
+Every test is marked ``unit`` or ``integration``, as the code is layered
+(``docs/architecture.md``): a test of ``envs``, ``algos`` or ``perception`` alone is a unit
+test; one that goes through ``ugrl`` (configs, the CLI, the experiments, the harness, the
+live page) is an integration test. The mark follows from the test module's imports, so a
+new test file is grouped without a list to keep up to date. ``slow`` is set by hand on
+tests that take more than seconds. ``pytest -m unit``, ``-m integration``, ``-m "not slow"``.
+"""
 
 from __future__ import annotations
+
+import ast
+from functools import cache
+from pathlib import Path
 
 import pytest
 
@@ -37,3 +49,30 @@ def small_config() -> RunConfig:
             ),
         }
     )
+
+
+INTEGRATION_IMPORTS = ("ugrl", "tests.conftest")
+"""A test module importing any of these (or a test using ``small_config``) is integration."""
+
+
+@cache
+def _imports_the_glue(path: Path) -> bool:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    for node in ast.walk(tree):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module]
+        if any(n == m or n.startswith(m + ".") for n in names for m in INTEGRATION_IMPORTS):
+            return True
+    return False
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark each test ``integration`` or ``unit`` (see the module docstring)."""
+    for item in items:
+        glue = _imports_the_glue(Path(item.path)) or "small_config" in getattr(
+            item, "fixturenames", ()
+        )
+        item.add_marker(pytest.mark.integration if glue else pytest.mark.unit)

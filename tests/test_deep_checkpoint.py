@@ -21,20 +21,15 @@ from ugrl.deep import load_deep_config, make_agent, make_vec_env, run_dir, train
 from ugrl.deep.checkpoint import CheckpointError, latest_checkpoint, load_checkpoint
 from ugrl.deep.training import RunLockedError, run_lock
 
-KILL = {
-    "seed": 0,
-    "maps": {"train": [{"generate": {"size": 20, "seed": 0}}]},
-    "env": {"max_options": 8, "random_start": True, "max_via": 8, "grid_size": 8},
-    "agent": {"buffer_size": 100, "learning_starts": 8, "target_update_interval": 20},
-    "user": {"kind": "random", "probability": 0.3},
-    "train": {"total_timesteps": 48, "checkpoint_every": 16, "log_interval": 100},
-    "evaluate": {"eval_every": 1000},
-}
+KILL: dict[str, Any] = yaml.safe_load(
+    (Path(__file__).parent / "data" / "tiny_deep_run.yaml").read_text(encoding="utf-8")
+)
+"""The smallest deep run that trains, checkpoints and resumes in seconds."""
 
 
 def write_kill_config(tmp_path: Path, name: str = "kill", **overrides: object) -> Path:
     data = {**KILL, **overrides}
-    data["train"] = {**KILL["train"], "out": str(tmp_path / "runs")}  # type: ignore[dict-item]
+    data["train"] = {**KILL["train"], "out": str(tmp_path / "runs")}
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(data), encoding="utf-8")
     return path

@@ -25,29 +25,14 @@ from ugrl.experiments.common import premise_failed
 from ugrl.experiments.loop import run_loop
 from ugrl.experiments.subgoal import run_subgoal
 
+DATA = Path(__file__).parent / "data"
 PAPER = yaml.safe_load(Path(config_path("paper.yaml")).read_text(encoding="utf-8"))
 QUICK = {
     "subgoal": {"train_episodes": 5, "after_episodes": 3},
     "loop": {"train_episodes": 5, "commanded_episodes": 1, "after_episodes": 3},
 }
 
-CLOSET = """name: closet
-start: start
-goal: goal
-via: start 15 3
-via: mid 10 6
-via: goal 3 5
-via: closet 3 14
-via: closet2 4 17
-grid:
-""" + "\n".join(
-    "#" * 20
-    if r in (0, 19)
-    else ("#" + "." * 11 + "#" + "." * 6 + "#" if r < 7 else "#" + "." * 11 + "#" * 8)
-    if r < 8
-    else "#" + "." * 18 + "#"
-    for r in range(20)
-)
+CLOSET = (DATA / "closet.txt").read_text(encoding="utf-8").removesuffix("\n")
 """A room with a walled-in closet: ``closet`` and ``closet2`` reach each other, nothing else."""
 
 
