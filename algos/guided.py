@@ -11,10 +11,10 @@ user sees it (``envs.users.Decision``). The answer takes effect as in the paper:
   through the safety supervisor); it is learned and encouraged as the primitive whose planned
   path is closest to the executed one (``docs/guidance.md``).
 
-Commanded options are encouraged through the run's :class:`algos.learner.Feedback` (the
+Commanded options are encouraged through the run's :class:`algos.protocols.Feedback` (the
 tabular bias table, or the deep agent's command dataset), discouraged ones discouraged, and
 every executed option, commanded or not, trains the learner; the loop is the same for every
-learner kind (:class:`algos.learner.GuidedLearner`). Commands that name an
+learner kind (:class:`algos.protocols.GuidedLearner`). Commands that name an
 unknown via point or an option that is not applicable are refused and logged with the
 reason; the robot then acts on its own.
 """
@@ -25,13 +25,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from algos.learner import Feedback, Learner
+from algos.protocols import Feedback, Learner
 from algos.transition import Transition
 from envs.command_log import CommandLog, CommandRecord
-from envs.commands import Command, CommandError, Discourage, Joystick, Subgoal, parse_option
 from envs.joystick_users import steer
 from envs.navigation import ViaPointNavEnv
 from envs.smdp import OptionModel
+from envs.user_commands import Command, CommandError, Discourage, Joystick, Subgoal, parse_option
 from envs.users import Decision, User
 
 
@@ -96,7 +96,7 @@ def run_episode(
     """One episode of guided learning from ``start`` (default: the env's choice);
     ``gamma`` (default: the learner's) scores the return. ``bias`` receives the commands'
     verdicts: a :class:`algos.bias.BiasTable`, or the learner itself when it is a
-    :class:`algos.learner.GuidedLearner`."""
+    :class:`algos.protocols.GuidedLearner`."""
     model = env.model
     discount = learner.gamma if gamma is None else gamma
     result = EpisodeResult()

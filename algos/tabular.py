@@ -21,8 +21,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from algos.bias import BiasTable
-from algos.learner import ValueTables
 from algos.planning import LearnedOptionModel, PrioritizedSweeping
+from algos.protocols import ValueTables
 from algos.transition import Transition
 from algos.user_reward import TabularUserReward
 from envs.sampling import uniform_choice
@@ -152,7 +152,7 @@ def best_option(scores: np.ndarray, mask: np.ndarray) -> int:
 class SMDPQLearner(MaskedEpsilonGreedy):
     """Masked epsilon-greedy SMDP Q-learning over ``Q_T`` and ``Q_C``; acts on ``Q_C``.
 
-    The tabular :class:`algos.learner.GuidedLearner`: commands go to the bias table of its
+    The tabular :class:`algos.protocols.GuidedLearner`: commands go to the bias table of its
     user reward (``encourage``/``discourage``).
 
     :param mask: ``(n_states, n_actions)`` applicability of the options.

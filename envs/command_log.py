@@ -25,8 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from envs.commands import Command, CommandError, command_from_dict, command_to_dict
 from envs.files import UnreadableFileError, read_regular
+from envs.user_commands import Command, CommandError, command_from_dict, command_to_dict
 
 GENESIS = "0" * 64
 """``prev`` of a log's first record."""

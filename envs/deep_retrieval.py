@@ -145,7 +145,7 @@ class DeepRetrievalEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         )
 
     def encoded_model(self) -> EncodedModel:
-        """Every task state, for :class:`algos.deep.learner.DeepLearner`."""
+        """Every task state, for :class:`algos.deep.guided_agent.DeepLearner`."""
         model = self.task.model
         observations = [self.observe(s) for s in range(model.n_states)]
         return EncodedModel(observations, self.slot_actions.copy(), model.mask.copy())

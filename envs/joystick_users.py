@@ -1,6 +1,6 @@
 """Joystick commands: what a nudge makes the robot do, and simulated joystick users.
 
-A :class:`envs.commands.Joystick` arrives at a decision, while the proposed option is about to
+A :class:`envs.user_commands.Joystick` arrives at a decision, while the proposed option is about to
 run (``docs/guidance.md``). :func:`steer` turns it into an executed path:
 
 1. the nudge: from the robot's via point, ``strength * JOYSTICK_REACH`` cells in the commanded
@@ -26,13 +26,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from envs.commands import Command, Joystick
 from envs.harmonic import HarmonicController
 from envs.line import LineController
 from envs.path_distance import closest_path, path_distance, resample
 from envs.path_features import path_clearance
 from envs.smdp import PRIMITIVES, OptionModel
 from envs.supervisor import SafetySupervisor, round_cells
+from envs.user_commands import Command, Joystick
 from envs.users import Decision
 
 #: Cells a full-strength joystick push moves the robot (**choice**: a fifth of the paper's

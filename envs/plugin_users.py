@@ -2,7 +2,7 @@
 
 ``load_plugin_user(path, class_name, args)`` imports ``path`` as a module of its own, builds
 ``class_name(**args)`` and wraps it in a :class:`PluginUser`, which asks it at every decision
-(an :class:`envs.users.Decision`) and passes its answer (an :mod:`envs.commands` command or
+(an :class:`envs.users.Decision`) and passes its answer (an :mod:`envs.user_commands` command or
 ``None``) on like any simulated user's. Every way a plugin can go wrong is a
 :class:`PluginError` whose message names the plugin's file and line: a missing file, an
 error while importing it, a missing class, a class without ``command``, a constructor or a
@@ -23,7 +23,7 @@ from pathlib import Path
 from types import ModuleType, TracebackType
 from typing import Any, get_args
 
-from envs.commands import Command
+from envs.user_commands import Command
 from envs.users import Decision
 
 
@@ -92,7 +92,7 @@ class PluginUser:
         if answer is not None and not isinstance(answer, _COMMAND_TYPES):
             raise PluginError(
                 f"{self.path}:{self.line}: {self.class_name}.command returned {answer!r}; "
-                "expected an envs.commands command (Subgoal, ActionCommand, Discourage, "
+                "expected an envs.user_commands command (Subgoal, ActionCommand, Discourage, "
                 "Joystick) or None"
             )
         return answer

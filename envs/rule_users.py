@@ -7,7 +7,7 @@ so it judges options on maps it was never shown. A :class:`RuleUser` acts on it 
 would: when the robot proposes an option the rule dislikes, it discourages it, or names an
 acceptable alternative (a subgoal, or a joystick push onto the other primitive), at most
 ``patience`` times an episode, and with probability ``error`` it slips and discourages a
-wrong option. Its commands are ordinary :mod:`envs.commands`, so they take the same way as
+wrong option. Its commands are ordinary :mod:`envs.user_commands`, so they take the same way as
 every other user's: the bias, the safety supervisor, the command log and the bounds.
 
 :func:`disliked_table` evaluates a rule on every (state, option) of an option model through
@@ -23,7 +23,6 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from envs.commands import Command, Discourage, Subgoal
 from envs.joystick_users import push_along
 from envs.maps import GridMap
 from envs.path_distance import resample
@@ -32,6 +31,7 @@ from envs.sampling import uniform_choice
 from envs.simulated_users import goal_distances
 from envs.smdp import PRIMITIVES, OptionModel, path_length
 from envs.supervisor import round_cells
+from envs.user_commands import Command, Discourage, Subgoal
 from envs.users import Decision
 
 

@@ -23,8 +23,8 @@ from collections.abc import Container
 
 import numpy as np
 
-from envs.commands import Command, CommandError, Discourage, Subgoal
 from envs.smdp import OptionModel
+from envs.user_commands import Command, CommandError, Discourage, Subgoal
 from envs.users import Decision
 
 

@@ -16,10 +16,10 @@ from typing import Protocol
 import numpy as np
 
 from envs.command_log import CommandRecord
-from envs.commands import ActionCommand, Command, CommandError, Subgoal
 from envs.maps import Cell, GridMap
 from envs.sampling import uniform_choice
 from envs.smdp import OptionModel
+from envs.user_commands import ActionCommand, Command, CommandError, Subgoal
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ import json
 
 import numpy as np
 
-from algos.learner import GuidedLearner, policy_table
+from algos.protocols import GuidedLearner, policy_table
 from envs.smdp import OptionModel
 from envs.smdp_values import greedy_rollout, q_values
 from ugrl.evaluation.runs import run_traced

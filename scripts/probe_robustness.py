@@ -60,7 +60,10 @@ sys.exit(main(sys.argv[2:]))
 SESSION_MAKER = """
 import sys
 from pathlib import Path
-from envs.commands import Subgoal
+try:
+    from envs.user_commands import Subgoal
+except ImportError:  # a tree from before the module was named for what it holds
+    from envs.commands import Subgoal
 try:
     from ugrl.config_checks import load_config
 except ImportError:  # a tree whose config module still checks
@@ -106,7 +109,10 @@ for name, text in frames.items():
 QUEUE = """
 import sys
 from pathlib import Path
-from envs.commands import Subgoal
+try:
+    from envs.user_commands import Subgoal
+except ImportError:  # a tree from before the module was named for what it holds
+    from envs.commands import Subgoal
 try:
     from ugrl.config_checks import load_config
 except ImportError:  # a tree whose config module still checks

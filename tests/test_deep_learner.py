@@ -1,12 +1,13 @@
-"""The deep options agent behind the learner interface (algos.deep.learner, ugrl.deep.learner)."""
+"""The deep options agent behind the learner interface (algos.deep.guided_agent and
+ugrl.deep.build_guided)."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from algos.deep.learner import DeepLearner
-from algos.learner import GuidedLearner
+from algos.deep.guided_agent import DeepLearner
+from algos.protocols import GuidedLearner
 from algos.transition import Transition
 from envs.users import NoUser
 from tests.conftest import config_path
@@ -127,7 +128,7 @@ def test_reproduce_with_the_deep_learner_records_it(tmp_path: Path) -> None:
 
 def test_a_guided_run_starts_from_a_trained_checkpoint(paper: RunConfig, tmp_path: Path) -> None:
     from ugrl.deep import DeepRunConfig, run_dir, train
-    from ugrl.deep.learner import deep_run_config
+    from ugrl.deep.build_guided import deep_run_config
 
     guided = deep_config(paper)
     trained = deep_run_config(guided, bounded=True, beta=1.0).model_dump()

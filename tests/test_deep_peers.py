@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch as th
 
-from algos.deep.learner import DeepLearner
+from algos.deep.guided_agent import DeepLearner
 from algos.deep.peers import (
     DeepAdviseLearner,
     DeepCoachLearner,
@@ -20,7 +20,7 @@ from algos.transition import Transition
 from tests.conftest import config_path
 from ugrl.config import ConfigError, with_learner
 from ugrl.config_checks import load_config
-from ugrl.deep.learner import start_from, trained_agent
+from ugrl.deep.build_guided import start_from, trained_agent
 from ugrl.evaluation.runs import run_evaluation, run_grid, run_one
 from ugrl.evaluation.schema import EvalConfig, load_eval_config
 from ugrl.experiments.common import Setup, build_setup

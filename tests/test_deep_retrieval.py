@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from algos.deep.learner import DeepLearner
-from algos.learner import GuidedLearner
+from algos.deep.guided_agent import DeepLearner
+from algos.protocols import GuidedLearner
 from algos.tabular import SMDPQLearner
 from algos.transition import Transition
 from envs.deep_nav import SLOT_FEATURES

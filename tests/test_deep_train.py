@@ -143,7 +143,7 @@ def test_resume_replays_commands_logged_after_the_checkpoint(tmp_path: Path) -> 
     newer records are replayed into the reward net's data, once."""
     from algos.deep.guide import MapCommandLog
     from envs.command_log import CommandRecord, read_command_log
-    from envs.commands import Discourage, Subgoal
+    from envs.user_commands import Discourage, Subgoal
 
     path = write_config(tmp_path, user={"kind": "random", "probability": 0.2})
     config = load_deep_config(path)

@@ -21,8 +21,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from envs.command_log import CommandLog, CommandRecord, read_command_log
-from envs.commands import CommandError, Subgoal
 from envs.maps import MapError, parse_map
+from envs.user_commands import CommandError, Subgoal
 from ugrl.config import ConfigError
 from ugrl.config_checks import load_config
 from ugrl.deep.config import load_deep_config

@@ -29,7 +29,7 @@ from envs.command_log import (
     read_command_log,
     read_log_extending,
 )
-from envs.commands import Subgoal
+from envs.user_commands import Subgoal
 from tests.test_deep_checkpoint import KILL, Crash, _rehash, assert_same_run
 from tests.test_fuzz import EXAMPLES, FUZZ, _leaves, _swapped, json_values
 from tests.test_robustness import interrupted

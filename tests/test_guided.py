@@ -5,7 +5,7 @@ import pytest
 
 from algos.guided import run_episode
 from envs.command_log import CommandLog, read_command_log
-from envs.commands import ActionCommand, CommandError, Discourage, Subgoal, command_from_dict
+from envs.user_commands import ActionCommand, CommandError, Discourage, Subgoal, command_from_dict
 from envs.users import (
     Decision,
     LoopCommander,

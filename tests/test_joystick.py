@@ -9,7 +9,6 @@ from algos.guided import run_episode
 from algos.tabular import SMDPQLearner
 from algos.user_reward import TabularUserReward
 from envs.command_log import CommandLog, read_command_log
-from envs.commands import CommandError, Joystick, command_from_dict, command_to_dict
 from envs.joystick_users import (
     NoisyJoystickUser,
     StraightLineJoystickUser,
@@ -19,6 +18,7 @@ from envs.joystick_users import (
 from envs.navigation import ViaPointNavEnv
 from envs.smdp import masked_max
 from envs.smdp_values import greedy_rollout, q_values, task_horizon, task_q_values
+from envs.user_commands import CommandError, Joystick, command_from_dict, command_to_dict
 from envs.users import Decision
 
 GAMMA = 0.99

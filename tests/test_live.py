@@ -16,7 +16,7 @@ from starlette.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from envs.command_log import read_command_log
-from envs.commands import ActionCommand, CommandError, Discourage, Joystick, Subgoal
+from envs.user_commands import ActionCommand, CommandError, Discourage, Joystick, Subgoal
 from tests.conftest import config_path
 from ugrl.cli import build_parser, main
 from ugrl.config import ConfigError, RunConfig

@@ -15,7 +15,7 @@ import pytest
 
 from algos.guided import run_episode
 from envs.command_log import read_command_log
-from envs.commands import Discourage
+from envs.user_commands import Discourage
 from envs.users import NoUser
 from tests.conftest import config_path
 from ugrl.config import RunConfig

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch as th
 
-from envs.commands import CommandError
+from envs.user_commands import CommandError
 from tests.test_live import Scripted, _deep
 from ugrl.config import GeneratedMapConfig, MapConfig, RunConfig
 from ugrl.live.replay import ReplayError, replay_session

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from algos.bias import BiasTable
-from algos.learner import Learner, policy_table
 from algos.peers import (
     AdviseLearner,
     CoachLearner,
@@ -19,6 +18,7 @@ from algos.peers import (
 )
 from algos.peers.bayesian_q import BayesianQ, NormalGammaPrior
 from algos.peers.tamer import Technique, credit_weights
+from algos.protocols import Learner, policy_table
 from algos.tabular import SMDPQLearner
 from algos.transition import Transition
 from envs.smdp_values import greedy_rollout

@@ -11,8 +11,8 @@ import yaml
 
 from algos.guided import run_episode
 from envs.command_log import read_command_log
-from envs.commands import Discourage, Subgoal
 from envs.plugin_users import PluginError, PluginUser, load_plugin_user
+from envs.user_commands import Discourage, Subgoal
 from envs.users import Decision
 from tests.conftest import config_path
 from ugrl.cli import main

@@ -24,7 +24,7 @@ from envs.command_log import (
     line_digest,
     read_command_log,
 )
-from envs.commands import Subgoal
+from envs.user_commands import Subgoal
 from tests.conftest import config_path
 from ugrl.cli import main
 from ugrl.config import RunConfig

@@ -8,7 +8,6 @@ import pytest
 
 from algos.guided import run_episode
 from envs.command_log import CommandLog, read_command_log
-from envs.commands import Discourage, Joystick, Subgoal
 from envs.joystick_users import push_along
 from envs.maps import GridMap, parse_map
 from envs.rule_users import (
@@ -20,6 +19,7 @@ from envs.rule_users import (
     disliked_table,
 )
 from envs.smdp import OptionModel, build_option_model
+from envs.user_commands import Discourage, Joystick, Subgoal
 from envs.users import Decision, NoUser
 from ugrl.config import ConfigError, MapConfig, RunConfig, load_yaml_model
 from ugrl.experiments.common import build_setup

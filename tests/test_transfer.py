@@ -113,9 +113,9 @@ def test_the_deep_peers_run_the_same_sequence(tmp_path: Path) -> None:
 
 
 def test_the_contrarian_plugin_discourages_every_proposal_up_to_its_patience() -> None:
-    from envs.commands import Discourage
     from envs.plugin_users import load_plugin_user
     from envs.rule_users import decision_at
+    from envs.user_commands import Discourage
     from ugrl.config import RunConfig
     from ugrl.experiments.common import build_env
 

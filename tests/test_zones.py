@@ -77,7 +77,7 @@ def test_a_checkpoint_observed_without_zones_is_refused_on_a_zoned_run(tmp_path)
     from tests.test_deep_learner import deep_config
     from ugrl.config import ConfigError, MapConfig, RunConfig
     from ugrl.deep.build import make_agent, make_vec_env
-    from ugrl.deep.learner import deep_run_config, start_from
+    from ugrl.deep.build_guided import deep_run_config, start_from
 
     configs, agents = [], []
     for name, text in (("zoned", TINY), ("plain", TINY.replace(":::", "..."))):

@@ -39,15 +39,15 @@ _EXPORTS: dict[str, str] = {
     "DeepNavEnv": "envs.deep_nav",
     "RetrievalEnv": "envs.retrieval",
     # commands and users
-    "Subgoal": "envs.commands",
-    "ActionCommand": "envs.commands",
-    "Discourage": "envs.commands",
-    "Joystick": "envs.commands",
+    "Subgoal": "envs.user_commands",
+    "ActionCommand": "envs.user_commands",
+    "Discourage": "envs.user_commands",
+    "Joystick": "envs.user_commands",
     "NoUser": "envs.users",
     "PreferenceUser": "envs.users",
     # learners, the user reward and its bounds
     "SMDPQLearner": "algos.tabular",
-    "DeepLearner": "algos.deep.learner",
+    "DeepLearner": "algos.deep.guided_agent",
     "BiasTable": "algos.bias",
     "TabularUserReward": "algos.user_reward",
     "UserRewardBounds": "algos.bounds",
@@ -107,15 +107,15 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # the names as type checkers and editors see them
     from algos.bias import BiasTable
     from algos.bounds import UserRewardBounds
-    from algos.deep.learner import DeepLearner
+    from algos.deep.guided_agent import DeepLearner
     from algos.guided import run_episode
     from algos.tabular import SMDPQLearner
     from algos.user_reward import TabularUserReward
-    from envs.commands import ActionCommand, Discourage, Joystick, Subgoal
     from envs.deep_nav import DeepNavEnv
     from envs.maps import GridMap, bundled_map, generate_map, load_map
     from envs.navigation import ViaPointNavEnv
     from envs.retrieval import RetrievalEnv
+    from envs.user_commands import ActionCommand, Discourage, Joystick, Subgoal
     from envs.users import NoUser, PreferenceUser
     from perception.basket import BasketDetector, Detection
     from ugrl.config import ConfigError, RunConfig

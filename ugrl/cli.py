@@ -331,14 +331,14 @@ def build_parser() -> argparse.ArgumentParser:
         evaluate.add_argument(
             flag, type=_bounded(int, 0, 10**6), default=None, help=f"override the config's {what}"
         )
-    evaluate.set_defaults(run=_lazy("ugrl.evaluation.cli:evaluate_command"))
+    evaluate.set_defaults(run=_lazy("ugrl.evaluation.commands:evaluate_command"))
 
     bench = sub.add_parser("benchmark", help="throughput of env, learners, solver and detector")
     bench.add_argument("--out", required=True, help="folder for benchmark.json and benchmark.md")
     bench.add_argument("--fast", action="store_true", help="small sizes for CI")
     _add_force(bench)
     bench.add_argument("--skip", default="", help="comma list of harmonic,deep,detector to skip")
-    bench.set_defaults(run=_lazy("ugrl.evaluation.cli:benchmark_command"))
+    bench.set_defaults(run=_lazy("ugrl.evaluation.commands:benchmark_command"))
 
     train = sub.add_parser("train", help="train the deep options agent from a YAML config")
     train.add_argument("config", nargs="?", default=CONFIG_DIR / "deep_nav.yaml")

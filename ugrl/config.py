@@ -2,7 +2,7 @@
 
 Keys mirror constructor arguments (``env`` -> :class:`envs.navigation.ViaPointNavEnv`,
 ``learner`` -> :class:`algos.tabular.SMDPQLearner` or, with ``learner.kind: deep``, the deep
-options agent :class:`algos.deep.learner.DeepLearner`, ``user_reward`` -> the bounds), plus
+options agent :class:`algos.deep.guided_agent.DeepLearner`, ``user_reward`` -> the bounds), plus
 one section per experiment. Unknown keys and bad values are errors that name the key.
 """
 

@@ -28,10 +28,10 @@ from stable_baselines3.common.vec_env import VecEnv
 from algos.deep.smdp_dqn import SMDPDQN
 from algos.guided import option_index, resolve_command
 from envs.command_log import CommandLog, CommandRecord, read_log_extending
-from envs.commands import CommandError, Discourage
 from envs.deep_nav import DeepNavEnv
 from envs.maps import GridMap
 from envs.smdp import OptionModel
+from envs.user_commands import CommandError, Discourage
 from envs.users import Decision, User
 
 
@@ -188,7 +188,7 @@ def replay_command_log(agent: SMDPDQN, env: DeepNavEnv, path: str | Path) -> int
     :class:`envs.command_log.CommandLogError`.
 
     A line without ``"map"`` is accepted only when ``env`` has one map; a map or via point
-    the env does not know raises :class:`envs.commands.CommandError`. A route cut short by
+    the env does not know raises :class:`envs.user_commands.CommandError`. A route cut short by
     the end of its episode was logged as one record, so it is replayed whole.
     """
     path = Path(path)

@@ -1,7 +1,7 @@
 """Peers of our deep agent on the same SB3 agent: Deep TAMER+RL, deep policy shaping and
 Deep COACH.
 
-Both are :class:`algos.deep.learner.DeepLearner` subclasses, so they drive the same
+Both are :class:`algos.deep.guided_agent.DeepLearner` subclasses, so they drive the same
 :class:`algos.deep.smdp_dqn.SMDPDQN` (critics, replay buffer, training schedule,
 epsilon-greedy exploration) through the same guided loop, and hear the user only through
 the same command stream: the learner's bias table (``encourage``/``discourage``). Only
@@ -77,7 +77,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from algos.deep.learner import DeepLearner
+from algos.deep.guided_agent import DeepLearner
 from algos.deep.policies import slots_to_actions
 from algos.deep.reward_net import UserRewardNet
 from algos.deep.smdp_dqn import SMDPDQN

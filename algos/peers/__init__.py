@@ -1,4 +1,4 @@
-"""Peer methods for user advice, each behind the :class:`algos.learner.Learner` interface.
+"""Peer methods for user advice, each behind the :class:`algos.protocols.Learner` interface.
 
 Every peer reads user commands only from the :class:`algos.bias.BiasTable` (its integer
 net command counts ``Delta(s, a)`` or the zero-sum bias derived from them) and from the

@@ -4,7 +4,7 @@ option the task needs is pushed down as far as the bounds let it (``docs/guidanc
 
 from __future__ import annotations
 
-from envs.commands import Command, Discourage
+from envs.user_commands import Command, Discourage
 from envs.users import Decision
 
 

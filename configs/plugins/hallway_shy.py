@@ -4,13 +4,13 @@ The person does not want the robot in the left hallway of the default map (say t
 sleeps there): when the robot proposes an option whose planned path enters the columns left
 of ``min_col``, they discourage it, or send the robot by the subgoal ``instead`` when that
 via point lies outside the strip; at most ``patience`` commands an episode. It reads only
-the :class:`envs.users.Decision` it is given and answers with an ``envs.commands`` command or
+the :class:`envs.users.Decision` it is given and answers with an ``envs.user_commands`` command or
 ``None``, as every user does (``docs/guidance.md``, "Users from your own code").
 """
 
 from __future__ import annotations
 
-from envs.commands import Command, Discourage, Subgoal
+from envs.user_commands import Command, Discourage, Subgoal
 from envs.users import Decision
 
 

@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING, Any, get_args
 import numpy as np
 
 from algos.learned_horizon import LearnedHorizonLearner
-from algos.learner import Learner
 from algos.peers import (
     AdviseLearner,
     CoachLearner,
@@ -21,6 +20,7 @@ from algos.peers import (
     plain_q_learner,
     unbounded_bias_learner,
 )
+from algos.protocols import Learner
 from algos.tabular import MaskedEpsilonGreedy
 from envs.simulated_users import (
     AdversarialUser,
@@ -45,7 +45,7 @@ from ugrl.evaluation.schema import (
 from ugrl.experiments.common import Setup
 
 if TYPE_CHECKING:  # the deep stack imports torch: only runs with a deep method load it
-    from algos.deep.learner import DeepLearner
+    from algos.deep.guided_agent import DeepLearner
 
 
 def make_learner(method: str, setup: Setup, peers: PeerParams, seed: int) -> Learner:
@@ -151,7 +151,7 @@ def make_deep_learner(method: str, setup: Setup, peers: PeerParams, seed: int) -
     """The learner of a deep ``method`` on ``setup``'s deep agent (``learner.kind: deep``; for
     ``deep_unbounded`` built with ``user_reward.bounded: false``): ours is that learner, a
     peer wraps the same agent."""
-    from algos.deep.learner import DeepLearner
+    from algos.deep.guided_agent import DeepLearner
     from algos.deep.peers import DeepAdviseLearner, DeepCoachLearner, DeepTamerLearner
 
     built = setup.learner

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from algos.guided import run_episode
-from algos.learner import GuidedLearner, Learner, policy_table
+from algos.protocols import GuidedLearner, Learner, policy_table
 from envs.smdp_values import greedy_rollout
 from ugrl.config import RunConfig
 from ugrl.evaluation.backends import run_parallel

@@ -42,13 +42,13 @@ from typing import Any
 import numpy as np
 
 from algos.guided import EpisodeResult, run_episode
-from algos.learner import Learner
+from algos.protocols import Learner
 from algos.transition import Transition
 from envs.command_log import CommandLog
-from envs.commands import Command, Discourage, Joystick
 from envs.joystick_users import StraightLineJoystickUser
 from envs.line import LineController
 from envs.smdp_values import greedy_rollout
+from envs.user_commands import Command, Discourage, Joystick
 from envs.users import Decision, NoUser, User
 from ugrl.config import AstroExperiment, RunConfig
 from ugrl.experiments.common import (

@@ -1,8 +1,8 @@
 """Wiring shared by every experiment: config -> map -> env -> bias -> user reward -> learner.
 
 ``learner.kind`` picks the learner: the tabular :class:`algos.tabular.SMDPQLearner` or the
-deep options agent (:class:`algos.deep.learner.DeepLearner`, built by
-:mod:`ugrl.deep.learner`). Both are :class:`algos.learner.GuidedLearner`: the experiments
+deep options agent (:class:`algos.deep.guided_agent.DeepLearner`, built by
+:mod:`ugrl.deep.build_guided`). Both are :class:`algos.protocols.GuidedLearner`: the experiments
 drive either through the same :class:`Setup`.
 """
 
@@ -22,15 +22,15 @@ from algos.bias import BiasTable
 from algos.bounds import UserRewardBounds
 from algos.guided import EpisodeResult, run_episode
 from algos.learned_horizon import LearnedHorizonLearner, fallback_horizon
-from algos.learner import GuidedLearner
+from algos.protocols import GuidedLearner
 from algos.tabular import SMDPQLearner
 from algos.user_reward import TabularUserReward
 from envs.command_log import CommandLog
-from envs.commands import command_to_dict
 from envs.maps import GridMap
 from envs.navigation import ViaPointNavEnv
 from envs.smdp import OptionModel
 from envs.smdp_values import Rollout, greedy_rollout, task_q_values, uncovered_states
+from envs.user_commands import command_to_dict
 from envs.users import User
 from ugrl.config import MapConfig, RunConfig, resolve_map
 
@@ -130,7 +130,7 @@ def build_setup(config: RunConfig, bounded: bool | None = None, beta: float | No
     is_bounded = reward_cfg.bounded if bounded is None else bounded
     scale = reward_cfg.beta if beta is None else beta
     if learn_cfg.kind == "deep":
-        from ugrl.deep.learner import build_deep_learner
+        from ugrl.deep.build_guided import build_deep_learner
 
         deep = build_deep_learner(config, env.gmap, env.model, is_bounded, scale)
         return Setup(config, env, deep.bias, None, deep, bounds, optimal_q)
@@ -159,10 +159,10 @@ def carry(setup: Setup, previous: Setup | None) -> None:
     agent and, Deep TAMER, its human model ``H``; Advise's feedback is per state."""
     if previous is None or setup.kind != "deep":
         return
-    from algos.deep.learner import DeepLearner
+    from algos.deep.guided_agent import DeepLearner
     from algos.deep.peers import DeepTamerLearner
     from algos.deep.reward_net import CommandDataset
-    from ugrl.deep.learner import start_from
+    from ugrl.deep.build_guided import start_from
 
     assert isinstance(setup.learner, DeepLearner) and isinstance(previous.learner, DeepLearner)
     agent, before = setup.learner.agent, previous.learner.agent

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from algos.learner import GuidedLearner
+from algos.protocols import GuidedLearner
 from algos.tabular import SMDPQLearner
 from algos.transition import Transition
 from envs.retrieval import RetrievalEnv
@@ -63,7 +63,7 @@ def task_learner(config: RunConfig, env: RetrievalEnv) -> GuidedLearner:
     observing them through :class:`envs.deep_retrieval.DeepRetrievalEnv`."""
     learn = config.learner
     if learn.kind == "deep":
-        from ugrl.deep.learner import build_retrieval_learner
+        from ugrl.deep.build_guided import build_retrieval_learner
 
         return build_retrieval_learner(config, env)
     return SMDPQLearner(

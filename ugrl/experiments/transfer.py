@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from algos.adherence import disliked_ceiling, disliked_fraction
-from algos.learner import policy_table
+from algos.protocols import policy_table
 from envs.rule_users import Rule, disliked_table
 from envs.smdp_values import greedy_rollout
 from envs.users import Decision, NoUser, User

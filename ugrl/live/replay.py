@@ -32,9 +32,9 @@ from envs.command_log import (
     read_log_extending,
     strict_json,
 )
-from envs.commands import ActionCommand, CommandError, Discourage, Subgoal, command_to_dict
 from envs.files import UnreadableFileError, read_regular
 from envs.smdp import OptionModel
+from envs.user_commands import ActionCommand, CommandError, Discourage, Subgoal, command_to_dict
 from envs.users import ReplayUser
 from ugrl.config import ConfigError, MapConfig
 from ugrl.config_checks import load_config

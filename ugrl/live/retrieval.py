@@ -39,15 +39,15 @@ import cv2
 import numpy as np
 
 from algos.bias import BiasTable
-from algos.learner import GuidedLearner
+from algos.protocols import GuidedLearner
 from algos.tabular import SMDPQLearner
 from algos.transition import Transition
 from algos.user_reward import TabularUserReward
 from envs.command_log import CommandRecord
-from envs.commands import ActionCommand, Command, CommandError, Discourage, Joystick, Subgoal
 from envs.retrieval import RetrievalEnv
 from envs.retrieval_task import CARRY, PHASES, TaskModel
 from envs.scene import world_to_cell
+from envs.user_commands import ActionCommand, Command, CommandError, Discourage, Joystick, Subgoal
 from perception.basket import BasketDetector, Detection
 from perception.detector_config import DetectorConfig
 from perception.drawing import draw_detection

@@ -6,7 +6,7 @@ The page (``static/``: plain HTML, JS and a canvas, no build step) talks to one 
 retrieval task ``frame``: a head-camera image with the detector's box); the page sends
 
 * ``{"type": "command", "command": {...}, "decision": [episode, step]}``: a command in the
-  log's own form (:func:`envs.commands.command_from_dict`); ``decision`` is optional;
+  log's own form (:func:`envs.user_commands.command_from_dict`); ``decision`` is optional;
 * ``{"type": "pause"}``, ``{"type": "resume"}``;
 * ``{"type": "task"}``: "fetch the medicine", one episode from the start to the goal.
 
@@ -48,7 +48,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from envs.command_log import strict_json
-from envs.commands import CommandError, command_from_dict
+from envs.user_commands import CommandError, command_from_dict
 from ugrl.config import ConfigError, MapConfig, RunConfig
 from ugrl.config_checks import load_config
 from ugrl.live.session import Event, LiveSession

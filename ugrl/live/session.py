@@ -26,9 +26,10 @@ import numpy as np
 import yaml
 
 from algos.guided import run_episode
-from algos.learner import GuidedLearner
+from algos.protocols import GuidedLearner
 from envs.command_log import CommandLog, CommandRecord
-from envs.commands import (
+from envs.navigation import ViaPointNavEnv
+from envs.user_commands import (
     Command,
     CommandError,
     Discourage,
@@ -36,7 +37,6 @@ from envs.commands import (
     command_to_dict,
     parse_option,
 )
-from envs.navigation import ViaPointNavEnv
 from envs.users import Decision
 from ugrl.config import MapConfig, RunConfig
 from ugrl.experiments.common import Setup, describe_map, next_map_setup, write_json, write_text

@@ -4,7 +4,7 @@
 act, learn from an executed option, report the greedy choice, over the masked option space
 of one :class:`envs.smdp.OptionModel` (states and options are the model's indices). Ours
 (:class:`algos.tabular.SMDPQLearner`), every peer in :mod:`algos.peers` and the deep
-options agent (:class:`algos.deep.learner.DeepLearner`, an adapter over
+options agent (:class:`algos.deep.guided_agent.DeepLearner`, an adapter over
 :class:`algos.deep.smdp_dqn.SMDPDQN`) implement it.
 
 User commands never reach a learner directly: they arrive only through a :class:`Feedback`

@@ -4,7 +4,7 @@ The run config (``ugrl.config.RunConfig``: one map, ``env``, ``learner``, ``user
 becomes a one-map :class:`ugrl.deep.config.DeepRunConfig`, so the agent is built by the
 deep runs' own factories (``ugrl.deep.build.make_env``/``make_agent``) or loaded from a
 trained run's checkpoint (``learner.deep.checkpoint``), and wrapped in
-:class:`algos.deep.learner.DeepLearner` for the guided loop; the retrieval task's deep learner
+:class:`algos.deep.guided_agent.DeepLearner` for the guided loop; the retrieval task's deep learner
 (:func:`build_retrieval_learner`) observes the task through
 :class:`envs.deep_retrieval.DeepRetrievalEnv`.
 """
@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from algos.deep.learner import DeepLearner
+from algos.deep.guided_agent import DeepLearner
 from algos.deep.smdp_dqn import SMDPDQN
 from envs.deep_nav import WORLD_CHANNELS, ZONE_CHANNEL, channels_of
 from envs.deep_retrieval import DeepRetrievalEnv

@@ -1,7 +1,7 @@
 """The deep options agent behind the guided loop's learner interface.
 
 :class:`DeepLearner` adapts :class:`algos.deep.smdp_dqn.SMDPDQN` to
-:class:`algos.learner.GuidedLearner`, so the guided loop (:func:`algos.guided.run_episode`),
+:class:`algos.protocols.GuidedLearner`, so the guided loop (:func:`algos.guided.run_episode`),
 every experiment and the live page drive the deep agent exactly as they drive the tabular
 learner: the same commands, safety supervisor, command log and metrics. Only what a learner
 does with a state differs:
@@ -37,7 +37,7 @@ from stable_baselines3.common.utils import polyak_update
 
 from algos.bias import BiasTable
 from algos.deep.smdp_dqn import SMDPDQN
-from algos.learner import ValueTables
+from algos.protocols import ValueTables
 from algos.tabular import best_option
 from algos.transition import Transition
 from envs.deep_nav import EncodedModel
@@ -62,7 +62,7 @@ class CommandTable(BiasTable):
 
 
 class DeepLearner:
-    """:class:`algos.learner.GuidedLearner` over an :class:`SMDPDQN` on one map.
+    """:class:`algos.protocols.GuidedLearner` over an :class:`SMDPDQN` on one map.
 
     :param agent: the agent (fresh from ``ugrl.deep.build.make_agent`` or a loaded run).
     :param encoded: every state of the guided env's option model as the agent observes it.
