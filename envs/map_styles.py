@@ -35,6 +35,7 @@ from envs.maps import (
     wall_distance,
 )
 from envs.smdp import OptionModel, build_option_model
+from envs.smdp_values import greedy_rollout, task_q_values
 from envs.world import World, WorldSettings
 
 MIN_SIDE = 20
@@ -861,8 +862,6 @@ safe at clearance 1.0 (and never sits on one)."""
 
 def _route_cells(gmap: GridMap, model: OptionModel, gamma: float = 0.99) -> np.ndarray:
     """The cells along the task-optimal option route from ``start``, in order."""
-    from envs.smdp_values import greedy_rollout, task_q_values
-
     rollout = greedy_rollout(model, task_q_values(model, gamma), model.start, gamma)
     pieces = [
         model.paths[(s, a)] for s, a in zip(rollout.states[:-1], rollout.actions, strict=True)

@@ -26,18 +26,15 @@ Defaults: ``C = 0.8`` (the paper's experiments vary C in [0.55, 1.0)).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from algos.bias import BiasTable
 from algos.peers.base import TabularPeer
 from algos.peers.bayesian_q import BayesianQ, NormalGammaPrior
+from algos.planning import LearnedOptionModel
 from algos.transition import Transition
 from envs.sampling import uniform_choice
-
-if TYPE_CHECKING:
-    from algos.planning import LearnedOptionModel
 
 
 def log_feedback_policy(delta: np.ndarray, allowed: np.ndarray, consistency: float) -> np.ndarray:

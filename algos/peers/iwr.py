@@ -34,16 +34,12 @@ reward (so with no user it is Q-learning), learning from every executed option.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from algos.bias import BiasTable
 from algos.peers.base import ImitationPeer, NewLabels
+from algos.planning import LearnedOptionModel
 from algos.transition import Transition
-
-if TYPE_CHECKING:
-    from algos.planning import LearnedOptionModel
 
 
 class IWRLearner(ImitationPeer):
