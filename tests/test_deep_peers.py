@@ -201,7 +201,7 @@ def test_a_tiny_grid_with_a_deep_method(tmp_path: Path) -> None:
             "episodes": 6,
             "command_episodes": 2,
             "workers": 1,
-            "methods": ["ours", "deep_tamer", "deep_coach"],
+            "methods": ["ours", "deep_tamer", "deep_coach", "deep_hg_dagger", "deep_iwr"],
             "users": ["helpful"],
             "maps": [{"label": "default", "map": {"name": "default"}, "preferred": "via-007"}],
             "learner": {"deep": {"agent": SMALL_AGENT, "episode_scale": 0.5}},
@@ -211,6 +211,8 @@ def test_a_tiny_grid_with_a_deep_method(tmp_path: Path) -> None:
     assert "| ours | tabular | helpful |" in text
     assert "| deep_tamer | deep | helpful |" in text
     assert "| deep_coach | deep | helpful |" in text
+    assert "| deep_hg_dagger | deep | helpful |" in text
+    assert "| deep_iwr | deep | helpful |" in text
     assert "Deep methods (family `deep`): 4 episodes per run" in text
     runs = json.loads((tmp_path / "results.json").read_text())["runs"]
     deep = next(r for r in runs if r["method"] == "deep_tamer")

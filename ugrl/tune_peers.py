@@ -106,6 +106,11 @@ SPACES: dict[str, tuple[Param, ...]] = {
         Param("deep_coach_temperature", 1e-4, 1.0, log=True),
         Param("deep_coach_entropy", 0.0, 0.1),
     ),
+    "deep_hg_dagger": (Param("deep_imitation_temperature", 1e-4, 1.0, log=True),),
+    "deep_iwr": (
+        Param("iwr_share", 0.05, 1.0),
+        Param("deep_imitation_temperature", 1e-4, 1.0, log=True),
+    ),
 }
 """Each method's own hyperparameters and their ranges (``docs/evaluation.md``)."""
 USER_REWARD_KEYS = frozenset(

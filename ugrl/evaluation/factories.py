@@ -152,7 +152,13 @@ def make_deep_learner(method: str, setup: Setup, peers: PeerParams, seed: int) -
     ``deep_unbounded`` built with ``user_reward.bounded: false``): ours is that learner, a
     peer wraps the same agent."""
     from algos.deep.guided_agent import DeepLearner
-    from algos.deep.peers import DeepAdviseLearner, DeepCoachLearner, DeepTamerLearner
+    from algos.deep.peers import (
+        DeepAdviseLearner,
+        DeepCoachLearner,
+        DeepHGDaggerLearner,
+        DeepIWRLearner,
+        DeepTamerLearner,
+    )
 
     built = setup.learner
     if not isinstance(built, DeepLearner):
@@ -194,6 +200,34 @@ def make_deep_learner(method: str, setup: Setup, peers: PeerParams, seed: int) -
             gradient_steps=peers.deep_coach_gradient_steps,
             batch_size=peers.deep_coach_batch_size,
             entropy=peers.deep_coach_entropy,
+        )
+    imitation = (
+        peers.deep_imitation_temperature,
+        peers.deep_imitation_learning_rate,
+        peers.deep_imitation_gradient_steps,
+    )
+    if method == "deep_hg_dagger":
+        temperature, learning_rate, gradient_steps = imitation
+        return DeepHGDaggerLearner(
+            agent,
+            encoded,
+            epsilon,
+            seed,
+            temperature=temperature,
+            learning_rate=learning_rate,
+            gradient_steps=gradient_steps,
+        )
+    if method == "deep_iwr":
+        temperature, learning_rate, gradient_steps = imitation
+        return DeepIWRLearner(
+            agent,
+            encoded,
+            epsilon,
+            seed,
+            share=peers.iwr_share,
+            temperature=temperature,
+            learning_rate=learning_rate,
+            gradient_steps=gradient_steps,
         )
     raise ValueError(f"unknown deep method {method!r}; known: {', '.join(DEEP_METHODS)}")
 

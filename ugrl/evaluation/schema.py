@@ -39,6 +39,8 @@ Method = Literal[
     "deep_tamer",
     "deep_advise",
     "deep_coach",
+    "deep_hg_dagger",
+    "deep_iwr",
 ]
 Backend = Literal["local", "ray"]
 UserName = Literal[
@@ -64,6 +66,8 @@ METHOD_TITLES: dict[str, str] = {
     "deep_tamer": "Deep TAMER + action biasing (Warnell 2018; Knox 2010)",
     "deep_advise": "deep Advise, softmax P_Q (Griffith 2013)",
     "deep_coach": "Deep COACH, feedback as advantage (Arumugam 2019)",
+    "deep_hg_dagger": "deep HG-DAgger, imitating interventions (Kelly 2019)",
+    "deep_iwr": "deep intervention weighted regression (Mandlekar 2020)",
 }
 DEEP_METHODS: tuple[str, ...] = (
     "deep_ours",
@@ -71,6 +75,8 @@ DEEP_METHODS: tuple[str, ...] = (
     "deep_tamer",
     "deep_advise",
     "deep_coach",
+    "deep_hg_dagger",
+    "deep_iwr",
 )
 """Methods on the deep options agent (``docs/evaluation.md``, "Deep methods"); the others
 are tabular."""
@@ -184,6 +190,15 @@ class PeerParams(Section):
     deep_coach_batch_size: int = Field(32, ge=1, description="Deep COACH: events per minibatch")
     deep_coach_entropy: float = Field(
         0.01, ge=0, description="Deep COACH: beta, the weight of the entropy bonus"
+    )
+    deep_imitation_temperature: float = Field(
+        0.02, gt=0, description="deep HG-DAgger and IWR: T of the critic's prior exp(Q_T / T)"
+    )
+    deep_imitation_learning_rate: float = Field(
+        1e-2, gt=0, description="deep HG-DAgger and IWR: Adam on g"
+    )
+    deep_imitation_gradient_steps: int = Field(
+        8, ge=1, description="deep HG-DAgger and IWR: steps on the data after it changes"
     )
 
 
