@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 import torch as th
 
-from algos.deep.value_iteration import NO_ROUTE, GraphValueIteration, shortest_codes
+from algos.deep.value_iteration import (
+    NO_ROUTE,
+    GraphValueIteration,
+    dense_to_edges,
+    shortest_codes,
+)
 from envs.deep_nav import DeepNavEnv
 from envs.maps import generate_map
 from envs.smdp_values import task_q_values
@@ -49,13 +54,13 @@ def test_rounds_reach_the_fixed_point_however_long_the_route(env: DeepNavEnv) ->
     model = data.model
     obs, _ = env.reset(options={"map": 2, "start": model.state_names[model.start]})
     goal = th.as_tensor(obs["slots"][None, :, 8] > 0.5)
-    graph = th.as_tensor(obs["graph"][None])
+    edges = dense_to_edges(th.as_tensor(obs["graph"][None]), 2)
     full = GraphValueIteration(GAMMA, 30.0)
-    values = full.log_values(graph, goal)
+    values = full.log_values(edges, goal)
     assert full.rounds_used < env.max_via
     reachable = int((values > -1e3).sum())
     assert reachable == int(np.isfinite(data.shortest).sum())
-    one_hop = GraphValueIteration(GAMMA, 30.0, max_rounds=1).log_values(graph, goal)
+    one_hop = GraphValueIteration(GAMMA, 30.0, max_rounds=1).log_values(edges, goal)
     assert int((one_hop > -1e3).sum()) < reachable
 
 
@@ -110,7 +115,7 @@ def test_values_are_the_rate_times_the_shortest_codes_with_its_gradient(env: Dee
     assert th.equal(codes.durations, shortest_codes(graph.float(), goal, 2).durations)
     np.testing.assert_array_equal(codes.durations[0].numpy(), dijkstra_codes(obs, 2))
     layer = GraphValueIteration(GAMMA, 30.0)
-    values = layer.log_values(graph, goal)
+    values = layer.log_values(dense_to_edges(graph, 2), goal)
     reachable = codes.durations < float(NO_ROUTE)
     rate = float(layer.log_rate.detach().exp())
     expected = -rate * codes.durations[reachable] / 255.0

@@ -28,6 +28,7 @@ with their backward pass (``docs/deep.md``, "Throughput").
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Callable
 from typing import NamedTuple
@@ -55,69 +56,173 @@ class ShortestCodes(NamedTuple):
     """Bellman-Ford rounds until nothing changed (or the cap)."""
 
 
-def _relax_rows(
-    graph: np.ndarray, goal: np.ndarray, n_primitives: int, rounds: int, out: np.ndarray
-) -> int:
-    """Jacobi Bellman-Ford per batch row into ``out``; returns the most rounds a row used."""
-    batch, k = goal.shape
+EDGE_COLUMNS: tuple[str, ...] = ("valid", "source", "target", "primitive", "code")
+"""Columns of an option edge list (``obs["edges"]``, ``envs.deep_nav``): one row per option
+``primitive: source -> target`` of the graph, its duration code (0..255), ``valid`` 0 on
+padding rows."""
+
+
+def _dense_to_edges(graph: np.ndarray, n_primitives: int) -> np.ndarray:
+    """The options of dense ``(batch, K, K * 2P)`` uint8 graphs as edge lists
+    ``(batch, E, len(EDGE_COLUMNS))`` (``E`` the most options of a row; applicable above half
+    scale), so both observations go through one shortest-route code."""
+    batch, k = graph.shape[0], graph.shape[1]
     width = 2 * n_primitives
-    step = np.empty((k, k), dtype=np.float32)
-    values = np.empty(k, dtype=np.float32)
-    relaxed = np.empty(k, dtype=np.float32)
-    most = 0
+    counts = np.zeros(batch, dtype=np.int64)
     for b in range(batch):
         for i in range(k):
             for j in range(k):
-                best = NO_ROUTE
                 for p in range(n_primitives):
-                    if graph[b, i, j * width + p] > 127:  # applicable: above half scale
-                        code = np.float32(graph[b, i, j * width + n_primitives + p])
-                        best = min(best, code)
-                step[i, j] = best
-            values[i] = 0.0 if goal[b, i] else NO_ROUTE
-        used = 0
-        for _ in range(rounds):
-            used += 1
-            changed = False
-            for i in range(k):
-                if goal[b, i]:
-                    relaxed[i] = 0.0
-                    continue
-                best = NO_ROUTE
-                for j in range(k):
-                    best = min(best, step[i, j] + values[j])
-                relaxed[i] = best
-                changed = changed or best != values[i]
-            values[:] = relaxed
-            if not changed:
-                break
-        out[b] = values
+                    if graph[b, i, j * width + p] > 127:
+                        counts[b] += 1
+    edges = np.zeros((batch, max(counts.max(), 1), 5), dtype=np.int16)
+    for b in range(batch):
+        e = 0
+        for i in range(k):
+            for j in range(k):
+                for p in range(n_primitives):
+                    if graph[b, i, j * width + p] > 127:
+                        edges[b, e, 0] = 1
+                        edges[b, e, 1] = i
+                        edges[b, e, 2] = j
+                        edges[b, e, 3] = p
+                        edges[b, e, 4] = graph[b, i, j * width + n_primitives + p]
+                        e += 1
+    return edges
+
+
+def _dijkstra_row(edges: np.ndarray, goal: np.ndarray, out: np.ndarray) -> int:
+    """Shortest code sums to the goal slots of one edge list into ``out`` (Dijkstra from the
+    goals over the reversed options, ``O(E log K)``); returns the hops of the longest of the
+    shortest routes (the fewest hops among equally short ones): the Bellman-Ford round after
+    which nothing changes."""
+    k = goal.shape[0]
+    n_edges = edges.shape[0]
+    # options into each slot, by counting sort on the target (compressed rows)
+    start = np.zeros(k + 1, dtype=np.int64)
+    for e in range(n_edges):
+        if edges[e, 0]:
+            start[edges[e, 2] + 1] += 1
+    for t in range(k):
+        start[t + 1] += start[t]
+    fill = start[:-1].copy()
+    into = np.empty(max(start[k], 1), dtype=np.int64)
+    for e in range(n_edges):
+        if edges[e, 0]:
+            t = edges[e, 2]
+            into[fill[t]] = e
+            fill[t] += 1
+    hops = np.full(k, k, dtype=np.int64)
+    done = np.zeros(k, dtype=np.bool_)
+    heap = [(np.float32(0.0), 0, 0)]
+    heap.pop()
+    for t in range(k):
+        out[t] = NO_ROUTE
+        if goal[t]:
+            out[t] = 0.0
+            hops[t] = 0
+            heapq.heappush(heap, (np.float32(0.0), 0, t))
+    deepest = 0
+    while heap:
+        d, h, t = heapq.heappop(heap)
+        if done[t]:
+            continue
+        done[t] = True
+        deepest = max(deepest, h)
+        for n in range(start[t], start[t + 1]):
+            e = into[n]
+            s = edges[e, 1]
+            if done[s]:
+                continue
+            cost = d + np.float32(edges[e, 4])
+            if cost < out[s] or (cost == out[s] and h + 1 < hops[s]):
+                out[s] = cost
+                hops[s] = h + 1
+                heapq.heappush(heap, (cost, h + 1, s))
+    return deepest
+
+
+def _rounds_row(edges: np.ndarray, goal: np.ndarray, rounds: int, out: np.ndarray) -> int:
+    """``rounds`` synchronous Bellman-Ford rounds over one edge list into ``out`` (the routes
+    of at most ``rounds`` options), stopping when a round changes nothing; returns the
+    rounds run."""
+    k = goal.shape[0]
+    for t in range(k):
+        out[t] = 0.0 if goal[t] else NO_ROUTE
+    relaxed = out.copy()
+    used = 0
+    for _ in range(rounds):
+        used += 1
+        for e in range(edges.shape[0]):
+            s = edges[e, 1]
+            if edges[e, 0] and not goal[s]:
+                relaxed[s] = min(relaxed[s], np.float32(edges[e, 4]) + out[edges[e, 2]])
+        changed = False
+        for t in range(k):
+            changed = changed or relaxed[t] != out[t]
+            out[t] = relaxed[t]
+        if not changed:
+            break
+    return used
+
+
+def _edge_rows(edges: np.ndarray, goal: np.ndarray, rounds: int, out: np.ndarray) -> int:
+    """Shortest code sums per batch row into ``out``; returns the most rounds a row used (as
+    many as Bellman-Ford rounds to the fixed point would be, capped at ``rounds``)."""
+    batch, k = goal.shape
+    most = 0
+    for b in range(batch):
+        if rounds < k - 1:  # routes of at most ``rounds`` options: the rounds themselves
+            used = _rounds(edges[b], goal[b], rounds, out[b])
+        else:  # the fixed point, reached on the round after the deepest route's last hop
+            used = min(_dijkstra(edges[b], goal[b], out[b]) + 1, rounds)
         most = max(most, used)
     return most
 
 
-#: Compiled once per machine (``cache=True``): three Python loops over slots.
-_relax: Callable[..., int] = njit(cache=True)(_relax_rows)
+#: Compiled once per machine (``cache=True``).
+_to_edges: Callable[..., np.ndarray] = njit(cache=True)(_dense_to_edges)
+_dijkstra: Callable[..., int] = njit(cache=True)(_dijkstra_row)
+_rounds: Callable[..., int] = njit(cache=True)(_rounds_row)
+_shortest: Callable[..., int] = njit(cache=True)(_edge_rows)
+
+
+def dense_to_edges(graph: th.Tensor, n_primitives: int) -> th.Tensor:
+    """``(batch, E, 5)`` int16 edge lists (:data:`EDGE_COLUMNS`) of dense option graphs
+    ``(batch, K, K * 2P)`` (uint8 codes, or the same codes as floats)."""
+    b, k = graph.shape[0], graph.shape[1]
+    codes = graph.detach().to(device="cpu", dtype=th.uint8).reshape(b, k, -1).numpy()
+    return th.from_numpy(_to_edges(codes, n_primitives)).to(graph.device)
+
+
+def edge_shortest_codes(
+    edges: th.Tensor, goal: th.Tensor, max_rounds: int | None = None
+) -> ShortestCodes:
+    """Shortest route to the goal from every slot over option edge lists, in duration codes.
+
+    ``edges`` is ``(batch, E, 5)`` (:data:`EDGE_COLUMNS`, any integer or float dtype holding
+    the integer codes), ``goal`` ``(batch, K)``. Integer codes sum exactly in float32, so the
+    result does not depend on the order of the relaxations: Dijkstra (``O(E log K)`` a row)
+    gives the fixed point, and a cap ``max_rounds = r`` below ``K - 1`` runs ``r`` synchronous
+    Bellman-Ford rounds over the edges (``O(r E)``), keeping the routes of at most ``r``
+    options, as ``r`` rounds of value iteration do.
+    """
+    b, k = goal.shape
+    rows = np.ascontiguousarray(edges.detach().to(device="cpu", dtype=th.int64).numpy())
+    targets = np.ascontiguousarray(goal.detach().cpu().numpy())
+    out = np.empty((b, k), dtype=np.float32)
+    rounds = k - 1 if max_rounds is None else max_rounds
+    used = _shortest(rows.reshape(b, -1, len(EDGE_COLUMNS)), targets, rounds, out)
+    return ShortestCodes(th.from_numpy(out).to(goal.device), int(used))
 
 
 def shortest_codes(
     graph: th.Tensor, goal: th.Tensor, n_primitives: int, max_rounds: int | None = None
 ) -> ShortestCodes:
-    """Shortest route to the goal from every slot of an option graph, in duration codes.
-
-    ``graph`` is ``(batch, K, K * 2P)`` (uint8 codes, or the same codes as floats:
-    applicability of each primitive ``i -> j``, then its duration); an edge is applicable above
-    half scale. Integer codes sum exactly in float32, so the result does not depend on the
-    order of the relaxations. Rounds are synchronous, so ``max_rounds = r`` keeps the routes of
-    at most ``r`` options, as ``r`` rounds of value iteration do.
-    """
-    b, k = graph.shape[0], graph.shape[1]
-    codes = graph.detach().to(device="cpu", dtype=th.uint8).reshape(b, k, -1).numpy()
-    targets = goal.detach().cpu().numpy()
-    out = np.empty((b, k), dtype=np.float32)
-    rounds = k - 1 if max_rounds is None else max_rounds
-    used = _relax(codes, targets, n_primitives, rounds, out)
-    return ShortestCodes(th.from_numpy(out).to(graph.device), int(used))
+    """:func:`edge_shortest_codes` of dense option graphs ``(batch, K, K * 2P)`` (uint8
+    codes, or the same codes as floats: applicability of each primitive ``i -> j``, then its
+    duration; an edge is applicable above half scale), converted by :func:`dense_to_edges`."""
+    return edge_shortest_codes(dense_to_edges(graph, n_primitives), goal, max_rounds)
 
 
 class GraphValueIteration(nn.Module):
@@ -151,8 +256,9 @@ class GraphValueIteration(nn.Module):
         self.rounds_used = 0
         """Rounds the last forward pass needed to reach the fixed point (diagnostics)."""
 
-    def log_values(self, graph: th.Tensor, goal: th.Tensor) -> th.Tensor:
-        """``log V`` of every slot, ``(batch, K)``, iterated to the fixed point.
+    def log_values(self, edges: th.Tensor, goal: th.Tensor) -> th.Tensor:
+        """``log V`` of every slot, ``(batch, K)``, iterated to the fixed point, over option
+        edge lists ``(batch, E, 5)`` (:func:`option_edges` of an observation).
 
         ``rate`` is one scalar, so the best route of the log-space Bellman-Ford is the
         shortest one and ``log V = -rate * d(route)``: the shortest durations are found once,
@@ -160,16 +266,23 @@ class GraphValueIteration(nn.Module):
         and only the product with ``rate`` is differentiated, the same gradient as through
         the ``max`` of every round.
         """
-        codes = shortest_codes(graph, goal, self.n_primitives, self.max_rounds)
+        codes = edge_shortest_codes(edges, goal, self.max_rounds)
         self.rounds_used = codes.rounds
         reachable = codes.durations < float(NO_ROUTE)
         scaled = -self.log_rate.exp() * (codes.durations * GRAPH_SCALE)
         return th.where(reachable, scaled.clamp(min=UNREACHABLE), th.full_like(scaled, UNREACHABLE))
 
+    def option_edges(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+        """The observation's option edge list: ``edges`` as observed, or the dense ``graph``
+        converted (:func:`dense_to_edges`), so both take one shortest-route code."""
+        if "edges" in observations:
+            return observations["edges"]
+        return dense_to_edges(observations["graph"], self.n_primitives)
+
     def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
-        slots, graph = observations["slots"], observations["graph"]
+        slots = observations["slots"]
         goal = slots[:, :, 8] > 0.5
-        values = self.log_values(graph, goal)  # (B, K)
+        values = self.log_values(self.option_edges(observations), goal)  # (B, K)
         p = self.n_primitives
         # the robot's own options (slot features: from the robot's via point), full precision
         applicable = slots[:, :, 10 : 10 + p] > 0.5  # (B, K, P): option p -> k
