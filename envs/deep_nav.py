@@ -14,7 +14,7 @@ import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -88,6 +88,26 @@ GRAPH_FEATURES: tuple[str, ...] = (
 )
 """``obs["graph"][i, j * 4 + f]`` (``option_graph=True``): feature ``f`` of option ``p -> j``
 from slot ``i``."""
+EDGE_COLUMNS: tuple[str, ...] = ("valid", "source", "target", "primitive", "code")
+"""``obs["edges"][e]`` (``option_graph="sparse"``): option ``primitive: source -> target`` of
+the graph (slots, ``PRIMITIVES`` index) and its duration over ``option_range / speed`` times
+255 (the dense graph's code); ``valid`` is 0 on the padding rows past the map's options.
+The same columns as :data:`algos.deep.value_iteration.EDGE_COLUMNS`."""
+OptionGraph = bool | Literal["sparse"]
+"""``option_graph``: ``False`` (none), ``True`` (the dense ``obs["graph"]``), ``"sparse"``
+(the edge list ``obs["edges"]``, whose size grows with the options, not ``max_via ** 2``)."""
+OPTION_GRAPHS: tuple[OptionGraph, ...] = (False, True, "sparse")
+EDGES_PER_SLOT = 64
+"""Default ``max_edges`` per via-point slot (:func:`default_max_edges`): 32 targets within
+``option_range`` of each via point, two primitives each."""
+
+
+def default_max_edges(max_via: int) -> int:
+    """``max_edges`` when none is given: every option of a complete graph up to 33 slots
+    (no map a dense graph holds is refused), :data:`EDGES_PER_SLOT` per slot beyond."""
+    return min(len(PRIMITIVES) * max_via * (max_via - 1), EDGES_PER_SLOT * max_via)
+
+
 # ``obs["paths"][j, p * len(PATH_FEATURES) + f]`` (``option_paths=True``): feature ``f``
 # (:data:`envs.path_features.PATH_FEATURES`) of the planned path of the robot's option
 # ``p -> j``: what a person watching the robot judges an option by.
@@ -117,16 +137,20 @@ def observation_space(
     grid_size: int,
     n_actions: int,
     grid_dtype: str = "uint8",
-    option_graph: bool = False,
+    option_graph: OptionGraph = False,
     zone_channel: bool = False,
     option_paths: bool = False,
     world_channels: bool = False,
+    max_edges: int | None = None,
 ) -> spaces.Dict:
     """The ``Dict`` space of :meth:`MapEncoding.observe`'s observations over ``n_actions``
-    padded actions (every env that observes via-point states through it)."""
+    padded actions (every env that observes via-point states through it); ``max_edges``
+    (default :func:`default_max_edges`) rows of ``edges`` with ``option_graph="sparse"``."""
     shape = (len(grid_channels(zone_channel, world_channels)), grid_size, grid_size)
     graph = (max_via, max_via * len(GRAPH_FEATURES))
+    edges = (default_max_edges(max_via) if max_edges is None else max_edges, len(EDGE_COLUMNS))
     paths = (max_via, len(PRIMITIVES) * len(PATH_FEATURES))
+    dense, sparse = option_graph is True, option_graph == "sparse"
     return spaces.Dict(
         {
             "grid": spaces.Box(0, GRID_SCALE, shape, np.uint8)
@@ -134,10 +158,41 @@ def observation_space(
             else spaces.Box(0.0, 1.0, shape, np.float32),
             "slots": spaces.Box(-1.0, 1.0, (max_via, len(SLOT_FEATURES)), np.float32),
             "action_mask": spaces.MultiBinary(n_actions),
-            **({"graph": spaces.Box(0, GRID_SCALE, graph, np.uint8)} if option_graph else {}),
+            **({"graph": spaces.Box(0, GRID_SCALE, graph, np.uint8)} if dense else {}),
+            **(
+                {"edges": spaces.Box(0, max(max_via - 1, GRID_SCALE), edges, np.int16)}
+                if sparse
+                else {}
+            ),
             **({"paths": spaces.Box(0.0, 1.0, paths, np.float32)} if option_paths else {}),
         }
     )
+
+
+def observation_bytes(
+    max_via: int,
+    grid_size: int = 16,
+    option_graph: OptionGraph = "sparse",
+    max_edges: int | None = None,
+    n_primitives: int = len(PRIMITIVES),
+    **space: Any,
+) -> dict[str, int]:
+    """Bytes of one navigation observation, per key and in ``"total"``, as the env's space
+    (:func:`observation_space`; ``space``: its other keywords) and a replay buffer hold it
+    (an SB3 ``DictReplayBuffer`` keeps two per transition, the observation and the next)."""
+    obs = observation_space(
+        max_via,
+        grid_size,
+        n_primitives * max_via,
+        option_graph=option_graph,
+        max_edges=max_edges,
+        **space,
+    )
+    sizes = {
+        key: int(np.prod(box.shape)) * np.dtype(box.dtype).itemsize  # type: ignore[arg-type]
+        for key, box in obs.spaces.items()
+    }
+    return {**sizes, "total": sum(sizes.values())}
 
 
 _ENCODINGS: dict[tuple[Any, ...], MapEncoding] = {}
@@ -187,11 +242,13 @@ class MapEncoding:
         max_via: int,
         zone_channel: bool = False,
         world_channels: bool = False,
+        max_edges: int = 0,
     ) -> None:
         self.gmap = gmap
         self.model = model
         self.gamma = gamma
         self.max_via = max_via
+        self.max_edges = max_edges
         _check_value_range(gmap, model, gamma)
         rows, cols = gmap.shape
         cells = np.array([gmap.via_points[n] for n in model.state_names], dtype=np.float64)
@@ -231,6 +288,21 @@ class MapEncoding:
         graph[:n, :n, n_p:] = np.round(np.where(mask, dur, 0.0) * GRID_SCALE).astype(np.uint8)
         # flattened to (max_via, max_via * 4): a 3-d uint8 box would pass for an image in SB3
         self.graph = graph.reshape(max_via, -1)
+        # the same options as an edge list, in the order (source, target, primitive)
+        source, target, primitive = np.nonzero(mask)
+        codes = graph[source, target, n_p + primitive]
+        own = np.stack([np.ones_like(source), source, target, primitive, codes], axis=1)
+        self.n_edges = len(own)
+        """The map's options: ``obs["edges"]`` rows that are not padding."""
+        if max_edges and self.n_edges > max_edges:
+            raise ValueError(
+                f"{gmap.where()}: map {gmap.name!r} has {self.n_edges} options (edges of the "
+                f"option graph), more than max_edges={max_edges}; raise env.max_edges"
+            )
+        self.edges = np.zeros((max_edges, len(EDGE_COLUMNS)), dtype=np.int16)
+        """``obs["edges"]``: the options padded to ``max_edges`` rows (none when 0)."""
+        if max_edges:
+            self.edges[: self.n_edges] = own
         self.observations: dict[tuple[Any, ...], dict[str, np.ndarray]] = {}
         """Observations already built (``DeepNavEnv.encode``), by the envs sharing this one."""
 
@@ -277,7 +349,7 @@ class MapEncoding:
         durations: np.ndarray,
         action_mask: np.ndarray,
         grid_dtype: str = "uint8",
-        option_graph: bool = False,
+        option_graph: OptionGraph = False,
         option_paths: bool = False,
         shut_doors: Sequence[int] = (),
     ) -> dict[str, np.ndarray]:
@@ -315,8 +387,10 @@ class MapEncoding:
             "slots": np.clip(slots, -1.0, 1.0),
             "action_mask": action_mask.astype(np.int8),
         }
-        if option_graph:
+        if option_graph is True:
             obs["graph"] = self.graph.copy()
+        elif option_graph == "sparse":
+            obs["edges"] = self.edges.copy()
         if option_paths:
             own = self.path_features[robot].transpose(1, 0, 2).reshape(n, -1)
             obs["paths"] = np.zeros((self.max_via, own.shape[1]), dtype=np.float32)
@@ -370,6 +444,8 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
     | ``slots`` | ``Box(-1, 1, (max_via, 14))`` | per via-point slot (``SLOT_FEATURES``) |
     | ``action_mask`` | ``MultiBinary(2 * max_via)`` | applicable options |
     | ``graph`` | ``Box(0, 255, (max_via, 4 max_via), uint8)`` | option graph (``option_graph``) |
+    | ``edges`` | ``Box(0, 255, (max_edges, 5), int16)`` | its options as an edge list |
+    |  | | (``option_graph="sparse"``, ``EDGE_COLUMNS``) |
     | ``paths`` | ``Box(0, 1, (max_via, 8))`` | its options' path features (``option_paths``) |
 
     ``G = grid_size``; the map is resampled to ``G x G`` (obstacle fraction per block), each
@@ -400,7 +476,8 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
     ``maps`` (one map or a sequence: map objects, files or bundled names), ``max_via``,
     ``grid_size``, ``clearance``, ``option_range``, ``speed``, ``goal_reward``,
     ``max_options``, ``refusal_duration``, ``random_start``, ``gamma`` (only for the exact
-    shortest durations reported in ``info``), ``option_graph``, ``zone_channel`` (observe the
+    shortest durations reported in ``info``), ``option_graph`` (``OPTION_GRAPHS``), ``max_edges``
+    (rows of ``edges``; default :func:`default_max_edges`), ``zone_channel`` (observe the
     maps' zones, :data:`ZONE_CHANNEL`; ``None``: when some map has a zone), ``world_channels``
     (:data:`WORLD_CHANNELS`; ``None``: when some map has slow floor or doors), the world's
     ``slow_speed``, ``door_shut_p``, ``door_sight`` and ``plan`` (:mod:`envs.world`), ``grid_dtype``
@@ -427,7 +504,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         refusal_duration: float = 1.0,
         random_start: bool = False,
         gamma: float = 0.99,
-        option_graph: bool = False,
+        option_graph: OptionGraph = False,
         grid_dtype: str = "uint8",
         zone_channel: bool | None = None,
         option_paths: bool = False,
@@ -436,8 +513,13 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         door_shut_p: float = 0.5,
         door_sight: float = 3.0,
         plan: str = "floor",
+        max_edges: int | None = None,
     ) -> None:
         check_world(slow_speed, door_shut_p, door_sight, plan)
+        if option_graph not in OPTION_GRAPHS or not isinstance(option_graph, bool | str):
+            raise ValueError(f"option_graph must be one of {OPTION_GRAPHS}, got {option_graph!r}")
+        if max_edges is not None and max_edges < 1:
+            raise ValueError(f"max_edges must be >= 1, got {max_edges}")
         if grid_dtype not in GRID_DTYPES:
             raise ValueError(f"grid_dtype must be one of {GRID_DTYPES}, got {grid_dtype!r}")
         if max_options < 1:
@@ -453,6 +535,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         self.refusal_duration = refusal_duration
         self.random_start = random_start
         self.option_graph = option_graph
+        self.max_edges = default_max_edges(max_via) if max_edges is None else max_edges
         self.option_paths = option_paths
         self.grid_dtype = grid_dtype
         self.maps: list[MapEncoding] = []
@@ -493,6 +576,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
                     max_via=max_via,
                     zone_channel=zone_channel,
                     world_channels=world_channels,
+                    max_edges=self.max_edges if option_graph == "sparse" else 0,
                 )
             )
         self.observation_space = observation_space(  # type: ignore[assignment]
@@ -504,6 +588,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
             zone_channel,
             option_paths,
             world_channels,
+            self.max_edges,
         )
         self.action_space = spaces.Discrete(2 * max_via)
         self.map_index = 0

@@ -141,8 +141,8 @@ class DeepLearnerConfig(Section):
     )
     env: dict[str, Any] = Field(
         default_factory=lambda: {"max_via": 12, "grid_size": 16, "option_graph": True},
-        description="the deep observation: max_via, grid_size, option_graph, zone_channel, "
-        "world_channels",
+        description="the deep observation: max_via, grid_size, option_graph, max_edges, "
+        "zone_channel, world_channels",
     )
     epsilon: float = Field(0.3, ge=0, le=1, description="exploration while guided")
     episode_scale: float = Field(

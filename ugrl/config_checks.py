@@ -20,7 +20,9 @@ from pydantic import BaseModel, ValidationError
 from ugrl.config import ConfigError, DeepLearnerConfig, RunConfig, read_config, with_learner
 from ugrl.experiments.common import via_point_problems
 
-DEEP_ENV_KEYS = ("max_via", "grid_size", "option_graph", "zone_channel", "world_channels")
+DEEP_ENV_KEYS = (
+    "max_via", "grid_size", "option_graph", "max_edges", "zone_channel", "world_channels"
+)  # fmt: skip
 """``learner.deep.env`` keys: the rest of the deep observation comes from the run's env."""
 
 

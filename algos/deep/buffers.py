@@ -12,6 +12,11 @@ that returns
 gives the target ``gamma**tau * r_T + (1 - done) * gamma**tau * max_a' Q(s', a')`` from
 SB3's own update, and the same from :class:`algos.deep.smdp_dqn.SMDPDQN`'s two-critic update.
 ``tau`` is read from ``infos[i]["duration"]`` in :meth:`add`, before the parent advances ``pos``.
+
+Observation keys that are a function of the map alone (:data:`SHARED_KEYS`: the sparse option
+graph, ``obs["edges"]``, the same in every state of a map) are stored once per distinct value
+(``shared``) and each transition keeps its index: a map of 256 via points has ~160 KB of
+edges, which a plain buffer would copy twice into every transition.
 """
 
 from __future__ import annotations
@@ -26,12 +31,20 @@ from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 
+SHARED_KEYS: tuple[str, ...] = ("edges",)
+"""Observation keys stored once per distinct value (``SMDPReplayBuffer.shared``)."""
+
+
 class SMDPReplayBuffer(DictReplayBuffer):
     """``DictReplayBuffer`` plus per-transition durations.
 
     :param gamma: discount per unit of time.
     :param default_duration: ``tau`` used when an info carries no ``"duration"`` (an
         env that is not an SMDP); ``None`` (default) makes a missing duration an error.
+
+    ``observations[key]`` of a :data:`SHARED_KEYS` key holds ``(buffer_size, n_envs, 1)``
+    int32 indices into ``shared[key]`` (its distinct values, in the order first stored);
+    samples carry the values themselves.
     """
 
     def __init__(
@@ -46,9 +59,20 @@ class SMDPReplayBuffer(DictReplayBuffer):
         gamma: float = 0.99,
         default_duration: float | None = None,
     ) -> None:
+        self.shared_spaces = {
+            k: observation_space[k] for k in SHARED_KEYS if k in observation_space.spaces
+        }
+        stored = spaces.Dict(
+            {
+                key: spaces.Box(0, np.iinfo(np.int32).max, (1,), np.int32)
+                if key in self.shared_spaces
+                else space
+                for key, space in observation_space.spaces.items()
+            }
+        )
         super().__init__(
             buffer_size,
-            observation_space,
+            stored,
             action_space,
             device=device,
             n_envs=n_envs,
@@ -60,6 +84,37 @@ class SMDPReplayBuffer(DictReplayBuffer):
         self.gamma = gamma
         self.default_duration = default_duration
         self.durations = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
+        self.shared: dict[str, np.ndarray] = {
+            key: np.zeros((0, *space.shape), dtype=space.dtype)  # type: ignore[misc]
+            for key, space in self.shared_spaces.items()
+        }
+        self._shared_index: dict[str, dict[bytes, int]] = {k: {} for k in self.shared_spaces}
+
+    def set_shared(self, key: str, values: np.ndarray) -> None:
+        """Replace ``shared[key]`` (a checkpoint's), reindexing its values."""
+        self.shared[key] = np.ascontiguousarray(values)
+        self._shared_index[key] = {row.tobytes(): i for i, row in enumerate(self.shared[key])}
+
+    def _intern(self, key: str, values: np.ndarray) -> np.ndarray:
+        """``(n_envs, 1)`` indices of ``values`` (one per env) in ``shared[key]``, adding the
+        values not stored yet."""
+        index = self._shared_index[key]
+        space = self.shared_spaces[key]
+        rows = np.ascontiguousarray(values, dtype=space.dtype).reshape(-1, *space.shape)  # type: ignore[misc]
+        out = np.empty((len(rows), 1), dtype=np.int32)
+        for i, row in enumerate(rows):
+            found = index.get(row.tobytes())
+            if found is None:
+                found = index[row.tobytes()] = len(self.shared[key])
+                self.shared[key] = np.concatenate([self.shared[key], row[None]])
+            out[i] = found
+        return out
+
+    def _stored(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {k: self._intern(k, v) if k in self.shared else v for k, v in obs.items()}
+
+    def _values(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {k: self.shared[k][v[:, 0]] if k in self.shared else v for k, v in obs.items()}
 
     def add(  # type: ignore[override]
         self,
@@ -80,7 +135,7 @@ class SMDPReplayBuffer(DictReplayBuffer):
                 )
             taus.append(float(tau))
         self.durations[self.pos] = np.asarray(taus, dtype=np.float32)
-        super().add(obs, next_obs, action, reward, done, infos)
+        super().add(self._stored(obs), self._stored(next_obs), action, reward, done, infos)
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
@@ -88,10 +143,13 @@ class SMDPReplayBuffer(DictReplayBuffer):
         # SB3's buffers draw from the global generator, seeded by set_random_seed
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002
         obs_ = self._normalize_obs(
-            {key: obs[batch_inds, env_indices, :] for key, obs in self.observations.items()}, env
+            self._values({k: o[batch_inds, env_indices, :] for k, o in self.observations.items()}),
+            env,
         )
         next_obs_ = self._normalize_obs(
-            {key: obs[batch_inds, env_indices, :] for key, obs in self.next_observations.items()},
+            self._values(
+                {k: o[batch_inds, env_indices, :] for k, o in self.next_observations.items()}
+            ),
             env,
         )
         assert isinstance(obs_, dict) and isinstance(next_obs_, dict)

@@ -42,16 +42,23 @@ class DeepNavExtractor(BaseFeaturesExtractor):
     :param map_dim: size of the CNN's map embedding, broadcast to every slot.
     :param channels: conv channels of the two stride-2 layers.
     :param graph_rounds: rounds of message passing over the option graph when the
-        observation has a ``graph`` key (``DeepNavEnv(option_graph=True)``): slot ``i``
-        aggregates ``W h_j`` over the slots ``j`` it has an option to, once per edge feature
-        (applicability, duration), so ``graph_rounds`` hops of reachability reach every slot
-        (0: none, as with the value-iteration prior, which reaches every hop itself).
+        observation has a ``graph`` key (``DeepNavEnv(option_graph=True)``) or an ``edges``
+        key (``option_graph="sparse"``): slot ``i`` aggregates ``W h_j`` over the slots ``j``
+        it has an option to, once per edge feature (applicability, duration), so
+        ``graph_rounds`` hops of reachability reach every slot (0: none, as with the
+        value-iteration prior, which reaches every hop itself). Both observations give the
+        same embeddings (to float rounding): batched matmuls over the dense graph, scatter
+        sums over the edge list (``O(E F)`` a round).
     :param grid_encoder: read the map tensor with the CNN; ``False`` leaves the map embedding
         out (the option graph then carries the topology), about 2x faster per batch.
 
     With an observation key ``paths`` (``DeepNavEnv(option_paths=True)``), each slot's input
     also has the path features of the robot's options to it, so a critic or the reward net
     can score an option by how its path looks (:mod:`envs.path_features`).
+
+    With the sparse graph and no message passing (:attr:`selects`), each slot's embedding
+    depends on its own inputs alone, so :meth:`forward` embeds only the slots the robot has an
+    option to (``chosen``): on a floor of 256 via points a few dozen of them, not 256.
     """
 
     def __init__(
@@ -97,11 +104,15 @@ class DeepNavExtractor(BaseFeaturesExtractor):
             nn.ReLU(),
         )
         graph_space = observation_space.spaces.get("graph")
-        self.graph_rounds = graph_rounds if graph_space is not None else 0
-        if graph_space is not None and self.graph_rounds:
-            assert graph_space.shape is not None
-            n_edge = graph_space.shape[-1] // graph_space.shape[0]
-            self.graph_scale = 1.0 / 255.0 if str(graph_space.dtype) == "uint8" else 1.0
+        self.sparse = "edges" in observation_space.spaces
+        observed = graph_space is not None or self.sparse
+        self.graph_rounds = graph_rounds if observed else 0
+        if observed and self.graph_rounds:
+            mask_shape = observation_space["action_mask"].shape
+            assert mask_shape is not None
+            n_edge = 2 * (int(mask_shape[0]) // int(slot_shape[0]))  # applicable, duration
+            dense = graph_space is not None and str(graph_space.dtype) == "uint8"
+            self.graph_scale = 1.0 / 255.0 if dense or self.sparse else 1.0
             self.edge_in = nn.Linear(n_edge * features_dim, features_dim)
             self.node_in = nn.Linear(features_dim, features_dim)
             self.update = nn.Sequential(nn.Linear(2 * features_dim, features_dim), nn.ReLU())
@@ -125,7 +136,43 @@ class DeepNavExtractor(BaseFeaturesExtractor):
             h = h + self.update(th.cat([h, self.edge_in(msg)], dim=-1))
         return h
 
-    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+    def edge_message_passing(self, h: th.Tensor, edges: th.Tensor) -> th.Tensor:
+        """:meth:`message_passing` over option edge lists ``(B, E, 5)``
+        (:data:`envs.deep_nav.EDGE_COLUMNS`): the same sums, by ``index_add`` over the
+        options that exist, so a round costs ``O(E F)``, not ``O(K^2 F)``."""
+        b, k, f = h.shape
+        n_e = self.edge_in.in_features // f
+        n_p = n_e // 2
+        rows, at = th.nonzero(edges[..., 0] > 0, as_tuple=True)
+        options = edges[rows, at].long()  # (M, 5): valid, source, target, primitive, code
+        source = rows * k + options[:, 1]
+        target = rows * k + options[:, 2]
+        duration = (options[:, 4].to(h.dtype) * self.graph_scale).unsqueeze(-1)
+        channel = source * n_e + options[:, 3]  # applicability of the primitive
+        degree = th.zeros(b * k, dtype=h.dtype, device=h.device)
+        degree = degree.index_add_(0, source, th.ones_like(source, dtype=h.dtype))
+        degree = degree.clamp(min=1.0).reshape(b, k, 1)
+        for _ in range(self.graph_rounds):
+            node = self.node_in(h).reshape(b * k, f)[target]  # (M, F): W h_j of each option
+            msg = th.zeros(b * k * n_e, f, dtype=h.dtype, device=h.device)
+            msg = msg.index_add(0, channel, node).index_add(0, channel + n_p, node * duration)
+            msg = msg.reshape(b, k, n_e * f) / degree  # (B, K, E * F)
+            h = h + self.update(th.cat([h, self.edge_in(msg)], dim=-1))
+        return h
+
+    @property
+    def selects(self) -> bool:
+        """Whether :meth:`forward` embeds the ``chosen`` slots only (sparse graph observed,
+        no message passing); dense observations keep every slot, and their numbers."""
+        return self.sparse and not self.graph_rounds
+
+    def forward(
+        self, observations: dict[str, th.Tensor], chosen: th.Tensor | None = None
+    ) -> th.Tensor:
+        """``(batch, K, features_dim)`` embeddings; with ``chosen`` (``(batch, K)`` bool,
+        needs :attr:`selects`) those of the chosen slots only, ``(n_chosen, features_dim)``."""
+        if chosen is not None and not self.selects:
+            raise ValueError("chosen slots need the sparse graph and graph_rounds=0")
         slots = observations["slots"]
         k = slots.shape[1]
         robot = (slots * slots[:, :, 7:8]).sum(dim=1, keepdim=True).expand(-1, k, -1)
@@ -136,8 +183,10 @@ class DeepNavExtractor(BaseFeaturesExtractor):
             map_emb = self.cnn(observations["grid"].float() * self.grid_scale)
             parts.append(map_emb.unsqueeze(1).expand(-1, k, -1))
         joined = th.cat(parts, dim=-1)
-        h = self.slot_mlp(joined)
-        if self.graph_rounds:
+        h = self.slot_mlp(joined if chosen is None else joined[chosen])
+        if self.graph_rounds and self.sparse:
+            h = self.edge_message_passing(h, observations["edges"])
+        elif self.graph_rounds:
             h = self.message_passing(h, observations["graph"])
         return h
 
@@ -153,12 +202,33 @@ def slots_to_actions(per_slot: th.Tensor) -> th.Tensor:
     return per_slot.permute(0, 2, 1).reshape(per_slot.shape[0], -1)
 
 
+def option_slots(encoder: DeepNavExtractor, obs: dict[str, th.Tensor]) -> th.Tensor | None:
+    """The slots an encoder embeds (:attr:`DeepNavExtractor.selects`): those with an
+    applicable option in ``obs["action_mask"]``, ``(batch, K)``; ``None``: every slot."""
+    if not encoder.selects:
+        return None
+    mask = obs["action_mask"]
+    k = obs["slots"].shape[1]
+    return (mask.reshape(mask.shape[0], -1, k) > 0.5).any(dim=1)
+
+
+def head_actions(head: nn.Module, features: th.Tensor, chosen: th.Tensor | None) -> th.Tensor:
+    """A slot head's ``(batch, n_primitives * K)`` outputs on ``features`` (those of the
+    ``chosen`` slots, or of every slot where ``None``), 0 on slots not chosen: they have no
+    applicable option, so masks set or drop them downstream."""
+    out = head(features)
+    if chosen is not None:
+        out = out.new_zeros((*chosen.shape, out.shape[-1])).index_put((chosen,), out)
+    return slots_to_actions(out)
+
+
 class SlotQNetwork(BasePolicy):
     """Task critic ``Q_T`` and composite critic ``Q_C`` on one shared encoder, both masked.
 
     ``forward`` returns the masked ``Q_C`` (what SB3's ``DQN`` machinery and ``predict``
     use); :meth:`q_values` returns ``(Q_T, Q_C)``. With ``value_prior`` (the kwargs of
-    :class:`algos.deep.value_iteration.GraphValueIteration`; needs ``obs["graph"]``) both
+    :class:`algos.deep.value_iteration.GraphValueIteration`; needs ``obs["graph"]`` or
+    ``obs["edges"]``) both
     critics are ``Q_prior * exp(head(features))``: value iteration over the observed option
     graph times a learned relative residual whose last layer starts at zero.
     """
@@ -196,8 +266,11 @@ class SlotQNetwork(BasePolicy):
         self.value_prior = value_prior
         self.prior: GraphValueIteration | None = None
         if value_prior is not None:
-            if "graph" not in observation_space.spaces:  # type: ignore[attr-defined]
-                raise ValueError("value_prior needs the option graph: env option_graph=True")
+            keys = observation_space.spaces  # type: ignore[attr-defined]
+            if "graph" not in keys and "edges" not in keys:
+                raise ValueError(
+                    "value_prior needs the option graph: env option_graph=True or 'sparse'"
+                )
             self.prior = GraphValueIteration(n_primitives=self.n_primitives, **value_prior)
             for head in (self.task_head, self.comp_head):
                 last = [m for m in head if isinstance(m, nn.Linear)][-1]
@@ -206,10 +279,18 @@ class SlotQNetwork(BasePolicy):
 
     def q_values(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
         """Masked ``(Q_T, Q_C)``, each ``(batch, n_actions)``."""
-        features = self.extract_features(obs, self.features_extractor)
-        mask = obs["action_mask"]  # type: ignore[index]
-        q_task = slots_to_actions(self.task_head(features))
-        q_comp = slots_to_actions(self.comp_head(features))
+        encoder = self.features_extractor
+        assert isinstance(obs, dict)
+        if isinstance(encoder, DeepNavExtractor):
+            # as observed: the encoder reads each key in its own dtype (it scales a uint8 grid
+            # itself), where SB3's preprocessing would copy every key, the edge list too, to float
+            chosen = option_slots(encoder, obs)
+            features = encoder(obs, chosen)
+        else:
+            chosen, features = None, self.extract_features(obs, encoder)
+        mask = obs["action_mask"]
+        q_task = head_actions(self.task_head, features, chosen)
+        q_comp = head_actions(self.comp_head, features, chosen)
         if self.prior is not None:
             # relative residuals: the bounds, and so the user reward, scale with V_T, and
             # values far from the goal are small, where an additive error would reorder them

@@ -23,11 +23,12 @@ from gymnasium import spaces
 from torch import nn
 
 from algos.bias import BiasTable
-from algos.deep.policies import DeepNavExtractor, slot_head, slots_to_actions
+from algos.deep.policies import DeepNavExtractor, head_actions, option_slots, slot_head
 
 OBS_KEYS = ("grid", "slots", "action_mask")
-OPTIONAL_KEYS = ("graph", "paths")
-"""Observation keys kept when present (``DeepNavEnv(option_graph=True, option_paths=True)``)."""
+OPTIONAL_KEYS = ("graph", "edges", "paths")
+"""Observation keys kept when present (``DeepNavEnv(option_graph=True or "sparse",
+option_paths=True)``)."""
 
 
 def _keys(obs: Any) -> tuple[str, ...]:
@@ -95,7 +96,8 @@ class UserRewardNet(nn.Module):
         Keys may keep their observation dtypes (uint8 grid and graph, int8 mask): the encoder
         scales what it reads, so no key is copied to float that the encoder does not use."""
         obs = {**obs, "slots": obs["slots"].float()}
-        raw = slots_to_actions(self.head(self.encoder(obs)))
+        chosen = option_slots(self.encoder, obs)
+        raw = head_actions(self.head, self.encoder(obs, chosen), chosen)
         return zero_sum(raw, obs["action_mask"])
 
 

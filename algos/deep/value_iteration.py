@@ -28,7 +28,6 @@ with their backward pass (``docs/deep.md``, "Throughput").
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections.abc import Callable
 from typing import NamedTuple
@@ -91,6 +90,39 @@ def _dense_to_edges(graph: np.ndarray, n_primitives: int) -> np.ndarray:
     return edges
 
 
+def _push(heap: np.ndarray, nodes: np.ndarray, size: int, key: float, node: int) -> int:
+    """Push ``(key, node)`` on the binary min-heap ``heap[:size]``; returns the new size."""
+    i = size
+    while i > 0:
+        parent = (i - 1) // 2
+        if heap[parent] <= key:
+            break
+        heap[i], nodes[i] = heap[parent], nodes[parent]
+        i = parent
+    heap[i], nodes[i] = key, node
+    return size + 1
+
+
+def _pop(heap: np.ndarray, nodes: np.ndarray, size: int) -> int:
+    """Remove the smallest key of ``heap[:size]`` (read ``heap[0], nodes[0]`` first);
+    returns the new size."""
+    size -= 1
+    key, node = heap[size], nodes[size]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        if child + 1 < size and heap[child + 1] < heap[child]:
+            child += 1
+        if key <= heap[child]:
+            break
+        heap[i], nodes[i] = heap[child], nodes[child]
+        i = child
+    heap[i], nodes[i] = key, node
+    return size
+
+
 def _dijkstra_row(edges: np.ndarray, goal: np.ndarray, out: np.ndarray) -> int:
     """Shortest code sums to the goal slots of one edge list into ``out`` (Dijkstra from the
     goals over the reversed options, ``O(E log K)``); returns the hops of the longest of the
@@ -112,33 +144,35 @@ def _dijkstra_row(edges: np.ndarray, goal: np.ndarray, out: np.ndarray) -> int:
             t = edges[e, 2]
             into[fill[t]] = e
             fill[t] += 1
+    # keys order by duration, then hops (both exact integers in float64: hops < 2 ** 20)
     hops = np.full(k, k, dtype=np.int64)
     done = np.zeros(k, dtype=np.bool_)
-    heap = [(np.float32(0.0), 0, 0)]
-    heap.pop()
+    heap = np.empty(start[k] + k, dtype=np.float64)
+    nodes = np.empty(start[k] + k, dtype=np.int64)
+    size = 0
     for t in range(k):
         out[t] = NO_ROUTE
         if goal[t]:
             out[t] = 0.0
             hops[t] = 0
-            heapq.heappush(heap, (np.float32(0.0), 0, t))
+            size = _push(heap, nodes, size, 0.0, t)
     deepest = 0
-    while heap:
-        d, h, t = heapq.heappop(heap)
+    while size:
+        t = nodes[0]
+        size = _pop(heap, nodes, size)
         if done[t]:
             continue
         done[t] = True
-        deepest = max(deepest, h)
+        deepest = max(deepest, hops[t])
+        d, h = out[t], hops[t] + 1
         for n in range(start[t], start[t + 1]):
             e = into[n]
             s = edges[e, 1]
-            if done[s]:
-                continue
             cost = d + np.float32(edges[e, 4])
-            if cost < out[s] or (cost == out[s] and h + 1 < hops[s]):
+            if not done[s] and (cost < out[s] or (cost == out[s] and h < hops[s])):
                 out[s] = cost
-                hops[s] = h + 1
-                heapq.heappush(heap, (cost, h + 1, s))
+                hops[s] = h
+                size = _push(heap, nodes, size, float(cost) * 2.0**20 + h, s)
     return deepest
 
 
@@ -166,12 +200,18 @@ def _rounds_row(edges: np.ndarray, goal: np.ndarray, rounds: int, out: np.ndarra
     return used
 
 
-def _edge_rows(edges: np.ndarray, goal: np.ndarray, rounds: int, out: np.ndarray) -> int:
+def _edge_rows(
+    edges: np.ndarray, goal: np.ndarray, first: np.ndarray, rounds: int, out: np.ndarray
+) -> int:
     """Shortest code sums per batch row into ``out``; returns the most rounds a row used (as
-    many as Bellman-Ford rounds to the fixed point would be, capped at ``rounds``)."""
+    many as Bellman-Ford rounds to the fixed point would be, capped at ``rounds``). Row ``b``
+    with ``first[b] < b`` equals that earlier row and takes its values."""
     batch, k = goal.shape
     most = 0
     for b in range(batch):
+        if first[b] != b:
+            out[b] = out[first[b]]
+            continue
         if rounds < k - 1:  # routes of at most ``rounds`` options: the rounds themselves
             used = _rounds(edges[b], goal[b], rounds, out[b])
         else:  # the fixed point, reached on the round after the deepest route's last hop
@@ -180,8 +220,27 @@ def _edge_rows(edges: np.ndarray, goal: np.ndarray, rounds: int, out: np.ndarray
     return most
 
 
+def first_equal_rows(edges: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """For each batch row, the first row with the same goal and edges (itself if none before
+    it): the states of one map share both, so a batch needs one search per map in it. Rows
+    are bucketed by goal, then compared whole (a read of the batch, ~10x cheaper than a
+    search)."""
+    first = np.arange(len(edges))
+    buckets: dict[bytes, list[int]] = {}
+    for b in range(len(edges)):
+        bucket = buckets.setdefault(goal[b].tobytes(), [])
+        twin = next((r for r in bucket if np.array_equal(edges[r], edges[b])), None)
+        if twin is None:
+            bucket.append(b)
+        else:
+            first[b] = twin
+    return first
+
+
 #: Compiled once per machine (``cache=True``).
 _to_edges: Callable[..., np.ndarray] = njit(cache=True)(_dense_to_edges)
+_push = njit(cache=True)(_push)
+_pop = njit(cache=True)(_pop)
 _dijkstra: Callable[..., int] = njit(cache=True)(_dijkstra_row)
 _rounds: Callable[..., int] = njit(cache=True)(_rounds_row)
 _shortest: Callable[..., int] = njit(cache=True)(_edge_rows)
@@ -200,19 +259,20 @@ def edge_shortest_codes(
 ) -> ShortestCodes:
     """Shortest route to the goal from every slot over option edge lists, in duration codes.
 
-    ``edges`` is ``(batch, E, 5)`` (:data:`EDGE_COLUMNS`, any integer or float dtype holding
-    the integer codes), ``goal`` ``(batch, K)``. Integer codes sum exactly in float32, so the
+    ``edges`` is ``(batch, E, 5)`` (:data:`EDGE_COLUMNS`: int16 as observed, or any dtype
+    holding the same integers), ``goal`` ``(batch, K)``. Integer codes sum exactly in float32, so the
     result does not depend on the order of the relaxations: Dijkstra (``O(E log K)`` a row)
     gives the fixed point, and a cap ``max_rounds = r`` below ``K - 1`` runs ``r`` synchronous
     Bellman-Ford rounds over the edges (``O(r E)``), keeping the routes of at most ``r``
     options, as ``r`` rounds of value iteration do.
     """
     b, k = goal.shape
-    rows = np.ascontiguousarray(edges.detach().to(device="cpu", dtype=th.int64).numpy())
+    rows = np.ascontiguousarray(edges.detach().to(device="cpu", dtype=th.int16).numpy())
     targets = np.ascontiguousarray(goal.detach().cpu().numpy())
     out = np.empty((b, k), dtype=np.float32)
     rounds = k - 1 if max_rounds is None else max_rounds
-    used = _shortest(rows.reshape(b, -1, len(EDGE_COLUMNS)), targets, rounds, out)
+    rows = rows.reshape(b, -1, len(EDGE_COLUMNS))
+    used = _shortest(rows, targets, first_equal_rows(rows, targets), rounds, out)
     return ShortestCodes(th.from_numpy(out).to(goal.device), int(used))
 
 

@@ -37,6 +37,7 @@ def make_env(
         random_start=e.random_start if random_start is None else random_start,
         gamma=config.agent.gamma,
         option_graph=e.option_graph,
+        max_edges=e.max_edges,
         zone_channel=e.zone_channel,
         world_channels=e.world_channels,
         option_paths=e.option_paths,

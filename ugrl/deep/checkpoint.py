@@ -198,6 +198,8 @@ def _buffer_arrays(agent: SMDPDQN) -> dict[str, np.ndarray]:
         "timeouts": buf.timeouts,
         "durations": buf.durations,
     }
+    # the values of the keys stored once (the sparse option graph): as many as were met
+    arrays |= {f"shared.{k}": v for k, v in buf.shared.items()}
     return arrays
 
 
@@ -455,12 +457,23 @@ def _restore_arrays(agent: SMDPDQN, folder: Path, state: dict[str, Any]) -> None
             f"{folder / 'replay_buffer.npz'}: arrays {sorted(arrays)}, expected {sorted(expected)}"
         )
     for key, target in expected.items():
-        if arrays[key].shape != target.shape or arrays[key].dtype != target.dtype:
+        shape = arrays[key].shape[key.startswith("shared.") :]  # shared: any number of values
+        if shape != target.shape[key.startswith("shared.") :] or arrays[key].dtype != target.dtype:
             raise CheckpointError(
                 f"{folder / 'replay_buffer.npz'}: {key} is {arrays[key].dtype}"
                 f"{list(arrays[key].shape)}, the config gives {target.dtype}{list(target.shape)}"
             )
-        target[...] = arrays[key]
+        if key.startswith("shared."):
+            buf.set_shared(key.split(".", 1)[1], arrays[key])
+        else:
+            target[...] = arrays[key]
+    for key, values in buf.shared.items():
+        for stored in (buf.observations[key], buf.next_observations[key]):
+            if stored.size and not 0 <= stored.min() <= stored.max() < max(len(values), 1):
+                raise CheckpointError(
+                    f"{folder / 'replay_buffer.npz'}: observations.{key} index a value "
+                    f"outside the {len(values)} of shared.{key}"
+                )
     pos, full = state["replay_buffer"]["pos"], state["replay_buffer"]["full"]
     if not (isinstance(pos, int) and 0 <= pos < buf.buffer_size and isinstance(full, bool)):
         raise CheckpointError(f"{folder / 'state.json'}: bad replay_buffer {pos=} {full=}")

@@ -26,10 +26,18 @@ from ugrl.config import (
 class DeepEnvConfig(EnvConfig):
     max_via: int = Field(16, ge=2, description="via-point slots of the padded option space")
     grid_size: int = Field(32, ge=8, le=256, description="side of the map tensor")
-    option_graph: bool = Field(
+    option_graph: bool | Literal["sparse"] = Field(
         False,
-        description="observe the whole option graph (obs['graph']); the encoder then "
-        "passes messages over it (agent.graph_rounds)",
+        description="observe the whole option graph: true, dense (obs['graph'], max_via x "
+        "4 max_via); sparse, the options as an edge list (obs['edges'], env.max_edges rows: "
+        "maps with hundreds of via points); the encoder then passes messages over it "
+        "(agent.graph_rounds) and value iteration plans on it",
+    )
+    max_edges: int | None = Field(
+        None,
+        ge=1,
+        description="rows of obs['edges'] (option_graph: sparse): the most options of a map; "
+        "default min(2 max_via (max_via - 1), 64 max_via) (envs.deep_nav.default_max_edges)",
     )
     zone_channel: bool | None = Field(
         None,
@@ -261,7 +269,7 @@ class DeepRunConfig(Section):
     @model_validator(mode="after")
     def _graph_for_value_iteration(self) -> DeepRunConfig:
         if self.agent.value_iteration and not self.env.option_graph:
-            raise ValueError("agent.value_iteration needs env.option_graph: true")
+            raise ValueError("agent.value_iteration needs env.option_graph: true or sparse")
         return self
 
 
