@@ -92,7 +92,7 @@ EDGE_COLUMNS: tuple[str, ...] = ("valid", "source", "target", "primitive", "code
 """``obs["edges"][e]`` (``option_graph="sparse"``): option ``primitive: source -> target`` of
 the graph (slots, ``PRIMITIVES`` index) and its duration over ``option_range / speed`` times
 255 (the dense graph's code); ``valid`` is 0 on the padding rows past the map's options.
-The same columns as :data:`algos.deep.value_iteration.EDGE_COLUMNS`."""
+What :mod:`algos.deep.value_iteration` plans on, the dense graph converted to it."""
 OptionGraph = bool | Literal["sparse"]
 """``option_graph``: ``False`` (none), ``True`` (the dense ``obs["graph"]``), ``"sparse"``
 (the edge list ``obs["edges"]``, whose size grows with the options, not ``max_via ** 2``)."""

@@ -101,14 +101,18 @@ def test_observation_bytes_are_the_observations(envs: tuple[DeepNavEnv, DeepNavE
 
 def test_more_via_points_than_the_cap_are_refused() -> None:
     gmap = lattice_map(40)
-    with pytest.raises(ValueError, match=r"'lattice-40-s10' has 40 via points, more than max_via=32"):
+    with pytest.raises(
+        ValueError, match=r"'lattice-40-s10' has 40 via points, more than max_via=32"
+    ):
         DeepNavEnv(gmap, max_via=32, option_graph="sparse")
 
 
 def test_more_options_than_max_edges_are_refused() -> None:
     gmap = lattice_map(40)
     options = int(DeepNavEnv(gmap, max_via=40, option_graph="sparse").maps[0].n_edges)
-    message = rf"'lattice-40-s10' has {options} options .* more than max_edges=1000; raise env.max_edges"
+    message = (
+        rf"'lattice-40-s10' has {options} options .* more than max_edges=1000; raise env.max_edges"
+    )
     with pytest.raises(ValueError, match=message):
         DeepNavEnv(gmap, max_via=40, option_graph="sparse", max_edges=1000)
     with pytest.raises(ValueError, match="option_graph must be one of"):

@@ -30,7 +30,6 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-
 SHARED_KEYS: tuple[str, ...] = ("edges",)
 """Observation keys stored once per distinct value (``SMDPReplayBuffer.shared``)."""
 

@@ -37,6 +37,8 @@ import torch as th
 from numba import njit
 from torch import nn
 
+from envs.deep_nav import EDGE_COLUMNS
+
 UNREACHABLE = -1.0e4
 """``log V`` of a slot with no route to the goal: finite, so gradients and sums stay finite."""
 
@@ -53,12 +55,6 @@ class ShortestCodes(NamedTuple):
     """``(batch, K)`` sums of duration codes along the shortest route, ``NO_ROUTE`` if none."""
     rounds: int
     """Bellman-Ford rounds until nothing changed (or the cap)."""
-
-
-EDGE_COLUMNS: tuple[str, ...] = ("valid", "source", "target", "primitive", "code")
-"""Columns of an option edge list (``obs["edges"]``, ``envs.deep_nav``): one row per option
-``primitive: source -> target`` of the graph, its duration code (0..255), ``valid`` 0 on
-padding rows."""
 
 
 def _dense_to_edges(graph: np.ndarray, n_primitives: int) -> np.ndarray:
@@ -138,7 +134,7 @@ def _dijkstra_row(edges: np.ndarray, goal: np.ndarray, out: np.ndarray) -> int:
     for t in range(k):
         start[t + 1] += start[t]
     fill = start[:-1].copy()
-    into = np.empty(max(start[k], 1), dtype=np.int64)
+    into = np.empty(max(int(start[k]), 1), dtype=np.int64)
     for e in range(n_edges):
         if edges[e, 0]:
             t = edges[e, 2]
@@ -247,8 +243,8 @@ _shortest: Callable[..., int] = njit(cache=True)(_edge_rows)
 
 
 def dense_to_edges(graph: th.Tensor, n_primitives: int) -> th.Tensor:
-    """``(batch, E, 5)`` int16 edge lists (:data:`EDGE_COLUMNS`) of dense option graphs
-    ``(batch, K, K * 2P)`` (uint8 codes, or the same codes as floats)."""
+    """``(batch, E, 5)`` int16 edge lists (:data:`envs.deep_nav.EDGE_COLUMNS`) of dense
+    option graphs ``(batch, K, K * 2P)`` (uint8 codes, or the same codes as floats)."""
     b, k = graph.shape[0], graph.shape[1]
     codes = graph.detach().to(device="cpu", dtype=th.uint8).reshape(b, k, -1).numpy()
     return th.from_numpy(_to_edges(codes, n_primitives)).to(graph.device)
@@ -259,9 +255,10 @@ def edge_shortest_codes(
 ) -> ShortestCodes:
     """Shortest route to the goal from every slot over option edge lists, in duration codes.
 
-    ``edges`` is ``(batch, E, 5)`` (:data:`EDGE_COLUMNS`: int16 as observed, or any dtype
-    holding the same integers), ``goal`` ``(batch, K)``. Integer codes sum exactly in float32, so the
-    result does not depend on the order of the relaxations: Dijkstra (``O(E log K)`` a row)
+    ``edges`` is ``(batch, E, 5)`` (:data:`envs.deep_nav.EDGE_COLUMNS`: int16 as observed,
+    or any dtype holding the same integers), ``goal`` ``(batch, K)``. Integer codes sum
+    exactly in float32, so the result does not depend on the order of the relaxations:
+    Dijkstra (``O(E log K)`` a row)
     gives the fixed point, and a cap ``max_rounds = r`` below ``K - 1`` runs ``r`` synchronous
     Bellman-Ford rounds over the edges (``O(r E)``), keeping the routes of at most ``r``
     options, as ``r`` rounds of value iteration do.

@@ -45,9 +45,7 @@ def lattice_map(n_via: int, spacing: int = 10) -> GridMap:
     )
 
 
-def scale_config(
-    n_via: int, option_graph: OptionGraph = "sparse", **agent: Any
-) -> DeepRunConfig:
+def scale_config(n_via: int, option_graph: OptionGraph = "sparse", **agent: Any) -> DeepRunConfig:
     """The shipped generalisation agent (value iteration to the fixed point, no grid CNN, no
     message passing, 32 envs, a gradient step of 64 per vector step, one thread) with
     ``max_via = n_via`` and ``option_graph``; ``agent``: more agent keys."""
