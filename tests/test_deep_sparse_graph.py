@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch as th
+import yaml
 
 from algos.deep.policies import DeepNavExtractor
 from algos.deep.value_iteration import GraphValueIteration, dense_to_edges
 from envs.deep_nav import DeepNavEnv, default_max_edges, observation_bytes
 from envs.map_styles import styled_maps
+from ugrl.deep import checkpoint as ckpt
+from ugrl.deep import load_deep_config, run_dir, train
 from ugrl.deep.build import make_env
+from ugrl.deep.checkpoint import load_checkpoint
 from ugrl.deep.config import DeepRunConfig, with_overrides
 from ugrl.deep.evaluate import train_deep, zero_shot
 from ugrl.deep.scale import lattice_map, scale_config
@@ -141,3 +147,53 @@ def test_a_map_with_40_via_points_trains_and_evaluates() -> None:
     assert result["success"] == pytest.approx(1.0)
     assert result["loops"] == 0
     assert final.success == pytest.approx(1.0)
+
+
+class Crash(BaseException):
+    """Stands for a kill (no handler of the code under test catches it)."""
+
+
+def test_a_sparse_run_resumes_as_if_uninterrupted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A checkpoint holds the edges stored once per map (``shared.edges``) and the indices of
+    every transition; killed after its first checkpoint and resumed, a run equals an
+    uninterrupted one: buffer, weights, reward data (commands of a random user, keyed by
+    observations that hold the edge list)."""
+    data = {
+        "seed": 0,
+        "maps": {"train": [{"generate": {"size": 20, "seed": 0}}, {"name": "default"}]},
+        "env": {"max_options": 8, "random_start": True, "max_via": 12, "grid_size": 8},
+        "agent": {"buffer_size": 100, "learning_starts": 8, "value_iteration": True},
+        "user": {"kind": "random", "probability": 0.3},
+        "train": {"total_timesteps": 48, "checkpoint_every": 16, "out": str(tmp_path)},
+        "evaluate": {"eval_every": 1000},
+    }
+    data["env"] = {**data["env"], "option_graph": "sparse"}  # type: ignore[dict-item]
+    paths = [tmp_path / f"{name}.yaml" for name in ("cut", "whole")]
+    for path in paths:
+        path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    cut, whole = (load_deep_config(path) for path in paths)
+
+    def kill(step: str) -> None:  # just after the first checkpoint is complete
+        if step == "retire previous":
+            raise Crash(step)
+
+    monkeypatch.setattr(ckpt, "fault_hook", kill)
+    with pytest.raises(Crash):
+        train(cut, source=paths[0])
+    monkeypatch.setattr(ckpt, "fault_hook", None)
+    resumed = train(cut, resume=True, source=paths[0])
+    uninterrupted = train(whole, source=paths[1])
+    loaded = load_checkpoint(run_dir(cut, paths[0]) / "checkpoint")
+    assert len(resumed.replay_buffer.shared["edges"]) == 2  # one per map
+    for agent in (resumed, loaded):
+        assert agent.num_timesteps == uninterrupted.num_timesteps == 48
+        mine, theirs = ckpt._buffer_arrays(agent), ckpt._buffer_arrays(uninterrupted)
+        assert mine.keys() == theirs.keys() and "shared.edges" in mine
+        for key, array in mine.items():
+            assert np.array_equal(array, theirs[key]), key
+        for part in ("policy", "reward_net"):
+            for name, tensor in agent.get_parameters()[part].items():
+                assert th.equal(tensor, uninterrupted.get_parameters()[part][name]), name
+    assert resumed.commands.n_commands == uninterrupted.commands.n_commands > 0
