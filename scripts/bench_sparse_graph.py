@@ -6,7 +6,7 @@ One thread; lattice maps (``ugrl.deep.scale.lattice_map``, via points 10 cells a
 shipped generalisation agent (``ugrl.deep.scale.scale_config``). Per size and graph: the
 observation's bytes, the replay buffer's observation bytes at the shipped 5000 transitions,
 the median greedy decision (ms; also with 3 rounds of message passing), and CPU samples/s
-while learning.
+while learning, without and with 50 user commands in the reward data.
 """
 
 from __future__ import annotations
@@ -16,45 +16,37 @@ import time
 from pathlib import Path
 from typing import Any
 
-from envs.deep_nav import OptionGraph, observation_bytes
+from envs.deep_nav import OptionGraph, default_max_edges, observation_bytes
 from envs.smdp import build_option_model
-from ugrl.deep.build import make_vec_env
 from ugrl.deep.config import with_overrides
-from ugrl.deep.scale import decision_ms, lattice_map, learning_samples_per_s, scale_config
+from ugrl.deep.scale import (
+    decision_ms,
+    lattice_map,
+    learning_samples_per_s,
+    replay_observation_bytes,
+    scale_config,
+)
 from ugrl.experiments.common import write_json
 
-BUFFER = 5000
-"""Transitions of the shipped deep configs' replay buffer."""
 
-
-def replay_observation_bytes(n_via: int, option_graph: OptionGraph, maps: int = 1) -> int:
-    """Observation bytes of a replay buffer of :data:`BUFFER` transitions (observation and
-    next observation) of an env over ``maps`` maps; a sparse graph's edges are stored once per
-    map (``algos.deep.buffers.SHARED_KEYS``)."""
-    sizes = observation_bytes(n_via, option_graph=option_graph)
-    shared = sizes.get("edges", 0)
-    return 2 * BUFFER * (sizes["total"] - shared) + maps * shared
-
-
-def row(n_via: int, option_graph: OptionGraph, samples: int, learn: bool) -> dict[str, Any]:
+def row(n_via: int, option_graph: OptionGraph, samples: int) -> dict[str, Any]:
     gmap = lattice_map(n_via)
     config = with_overrides(scale_config(n_via, option_graph), {"agent": {"buffer_size": 2000}})
     model = build_option_model(gmap)
-    env = make_vec_env(with_overrides(config, {"train": {"n_envs": 1}}), [gmap])
-    encoding = env.envs[0].unwrapped.maps[0]  # type: ignore[attr-defined]
     passing = with_overrides(config, {"agent": {"graph_rounds": 3}})
     out: dict[str, Any] = {
         "via_points": n_via,
         "graph": "sparse" if option_graph == "sparse" else "dense",
         "options": int(model.mask.sum()),
-        "max_edges": encoding.max_edges or None,
+        "max_edges": default_max_edges(n_via) if option_graph == "sparse" else None,
         "obs_bytes": observation_bytes(n_via, option_graph=option_graph)["total"],
-        "replay_obs_bytes": replay_observation_bytes(n_via, option_graph),
+        "replay_obs_bytes_5000": replay_observation_bytes(n_via, option_graph, 5000),
         "decision_ms": round(decision_ms(config, gmap), 3),
         "decision_ms_3_rounds": round(decision_ms(passing, gmap), 3),
     }
-    if learn:
-        out["samples_per_s_cpu"] = round(learning_samples_per_s(config, gmap, samples), 1)
+    out["samples_per_s_cpu"] = round(learning_samples_per_s(config, gmap, samples), 1)
+    with_commands = learning_samples_per_s(config, gmap, samples, commands=50)
+    out["samples_per_s_cpu_50_commands"] = round(with_commands, 1)
     print(out, flush=True)
     return out
 
@@ -66,9 +58,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("results/bench/sparse_graph.json"))
     args = parser.parse_args()
     started = time.time()
-    rows = [
-        row(n, graph, args.samples, learn=True) for n in args.sizes for graph in (True, "sparse")
-    ]
+    rows = [row(n, graph, args.samples) for n in args.sizes for graph in (True, "sparse")]
     write_json(args.out, {"samples": args.samples, "rows": rows, "wall_s": time.time() - started})
 
 

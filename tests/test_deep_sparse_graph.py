@@ -19,7 +19,7 @@ from ugrl.deep.build import make_env
 from ugrl.deep.checkpoint import load_checkpoint
 from ugrl.deep.config import DeepRunConfig, with_overrides
 from ugrl.deep.evaluate import train_deep, zero_shot
-from ugrl.deep.scale import lattice_map, scale_config
+from ugrl.deep.scale import lattice_map, replay_observation_bytes, scale_config
 
 GAMMA = 0.99
 
@@ -141,7 +141,12 @@ def test_a_map_with_40_via_points_trains_and_evaluates() -> None:
     env = make_env(config, [gmap], random_start=False)
     agent, _, final = train_deep(config, [gmap], env)
     assert agent.num_timesteps >= 300 and agent._n_updates > 0
-    assert agent.replay_buffer.observations["edges"].shape[-1] != 5  # stored once per map
+    buf = agent.replay_buffer
+    assert len(buf.shared["edges"]) == 1  # the map's edges, stored once
+    stored = sum(
+        a.nbytes for part in (buf.observations, buf.next_observations) for a in part.values()
+    )
+    assert stored + buf.shared["edges"].nbytes == replay_observation_bytes(40, "sparse", 1000)
     result = zero_shot(agent, env)
     assert result["starts"] == 39
     assert result["success"] == pytest.approx(1.0)

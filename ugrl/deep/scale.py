@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from envs.deep_nav import OptionGraph
+from envs.deep_nav import OptionGraph, observation_bytes
 from envs.maps import GridMap
 from ugrl.deep.build import make_agent, make_env, make_vec_env
 from ugrl.deep.config import DeepRunConfig, with_overrides
@@ -76,6 +76,19 @@ def scale_config(n_via: int, option_graph: OptionGraph = "sparse", **agent: Any)
     )
 
 
+def replay_observation_bytes(
+    n_via: int, option_graph: OptionGraph, transitions: int, maps: int = 1, **space: Any
+) -> int:
+    """Observation bytes of an ``SMDPReplayBuffer`` of ``transitions`` transitions (each an
+    observation and the next) over ``maps`` maps, as :func:`envs.deep_nav.observation_bytes`
+    counts them (``space``: its keywords): a sparse graph's edges are stored once per map
+    (``algos.deep.buffers.SHARED_KEYS``), an ``int32`` index per observation."""
+    sizes = observation_bytes(n_via, option_graph=option_graph, **space)
+    shared = sizes.get("edges", 0)
+    index = 4 if shared else 0
+    return 2 * transitions * (sizes["total"] - shared + index) + maps * shared
+
+
 def decision_ms(config: DeepRunConfig, gmap: GridMap, repeats: int = 50) -> float:
     """Median milliseconds of one greedy decision (one observation, ``predict``) of an
     untrained agent of ``config`` on ``gmap``, one thread; the env's step is not in it."""
@@ -94,13 +107,25 @@ def decision_ms(config: DeepRunConfig, gmap: GridMap, repeats: int = 50) -> floa
 
 
 def learning_samples_per_s(
-    config: DeepRunConfig, gmap: GridMap, samples: int = 2000, warmup: int = 400
+    config: DeepRunConfig,
+    gmap: GridMap,
+    samples: int = 2000,
+    warmup: int = 400,
+    commands: int = 0,
 ) -> float:
     """CPU samples/s of ``config``'s agent learning on ``gmap`` (env steps, batched action
-    choice, gradient steps; ``warmup`` samples first, untimed, past ``learning_starts``)."""
+    choice, gradient steps; ``warmup`` samples first, untimed, past ``learning_starts``),
+    with ``commands`` user commands in the reward data (the reward net then fits every
+    gradient step, as with a user in the loop; ``ugrl.deep.throughput.measure`` alike)."""
     th.set_num_threads(config.train.torch_threads)
-    agent = make_agent(config, make_vec_env(config, [gmap]))
+    env = make_vec_env(config, [gmap])
+    agent = make_agent(config, env)
     agent.learn(warmup)
+    obs = env.reset()
+    assert isinstance(obs, dict)
+    for i in range(commands):  # a command for the first applicable option of a start
+        row = {k: v[i % env.num_envs] for k, v in obs.items()}
+        agent.add_command(row, int(np.flatnonzero(row["action_mask"])[0]))
     started = time.process_time()
     agent.learn(samples, reset_num_timesteps=False)
     return samples / (time.process_time() - started)
