@@ -13,6 +13,7 @@ A state with no applicable option (the goal) gets 0 everywhere, as ``algos.bound
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import torch as th
@@ -138,24 +139,20 @@ class DeepNavExtractor(BaseFeaturesExtractor):
 
     def edge_message_passing(self, h: th.Tensor, edges: th.Tensor) -> th.Tensor:
         """:meth:`message_passing` over option edge lists ``(B, E, 5)``
-        (:data:`envs.deep_nav.EDGE_COLUMNS`): the same sums, by ``index_add`` over the
-        options that exist, so a round costs ``O(E F)``, not ``O(K^2 F)``."""
+        (:data:`envs.deep_nav.EDGE_COLUMNS`): the same sums as sparse-dense products, one
+        sparse ``(B K) x (B K)`` matrix per edge feature holding the options that exist,
+        so a round costs ``O(E F)``, not ``O(K^2 F)``."""
         b, k, f = h.shape
         n_e = self.edge_in.in_features // f
         n_p = n_e // 2
-        rows, at = th.nonzero(edges[..., 0] > 0, as_tuple=True)
-        options = edges[rows, at].long()  # (M, 5): valid, source, target, primitive, code
-        source = rows * k + options[:, 1]
-        target = rows * k + options[:, 2]
-        duration = (options[:, 4].to(h.dtype) * self.graph_scale).unsqueeze(-1)
-        channel = source * n_e + options[:, 3]  # applicability of the primitive
-        degree = th.zeros(b * k, dtype=h.dtype, device=h.device)
-        degree = degree.index_add_(0, source, th.ones_like(source, dtype=h.dtype))
-        degree = degree.clamp(min=1.0).reshape(b, k, 1)
+        adjacency = edge_matrices(edges, n_p, b * k, self.graph_scale, h.dtype)
+        count = th.zeros(b * k, dtype=h.dtype, device=h.device)
+        for matrix in adjacency[:n_p]:  # options from each slot (applicability entries are 1)
+            count = count + (matrix.crow_indices()[1:] - matrix.crow_indices()[:-1]).to(h.dtype)
+        degree = count.clamp(min=1.0).reshape(b, k, 1)
         for _ in range(self.graph_rounds):
-            node = self.node_in(h).reshape(b * k, f)[target]  # (M, F): W h_j of each option
-            msg = th.zeros(b * k * n_e, f, dtype=h.dtype, device=h.device)
-            msg = msg.index_add(0, channel, node).index_add(0, channel + n_p, node * duration)
+            node = self.node_in(h).reshape(b * k, f)
+            msg = th.stack([th.sparse.mm(matrix, node) for matrix in adjacency], dim=1)
             msg = msg.reshape(b, k, n_e * f) / degree  # (B, K, E * F)
             h = h + self.update(th.cat([h, self.edge_in(msg)], dim=-1))
         return h
@@ -189,6 +186,39 @@ class DeepNavExtractor(BaseFeaturesExtractor):
         elif self.graph_rounds:
             h = self.message_passing(h, observations["graph"])
         return h
+
+
+def edge_matrices(
+    edges: th.Tensor, n_primitives: int, n_slots: int, scale: float, dtype: th.dtype
+) -> list[th.Tensor]:
+    """The option edge lists ``(B, E, 5)`` of a batch as ``2 * n_primitives`` sparse CSR
+    matrices over its ``n_slots = B * K`` slots, in ``GRAPH_FEATURES`` order: the options of
+    each primitive (entries 1), then their durations (codes times ``scale``); entry
+    ``(b K + i, b K + j)`` for the option ``i -> j`` of row ``b``. The observed edges come
+    sorted by source, then target (``envs.deep_nav.MapEncoding``), which is CSR order; other
+    edge lists are sorted first."""
+    rows, at = th.nonzero(edges[..., 0] > 0, as_tuple=True)
+    options = edges[rows, at].long()  # (M, 5): valid, source, target, primitive, code
+    k = n_slots // max(edges.shape[0], 1)
+    source, target = rows * k + options[:, 1], rows * k + options[:, 2]
+    key = source * n_slots + target
+    if len(key) > 1 and bool((key[1:] < key[:-1]).any()):
+        order = th.argsort(key, stable=True)
+        options, source, target = options[order], source[order], target[order]
+    matrices: list[th.Tensor] = []
+    for feature in range(2 * n_primitives):
+        of = options[:, 3] == feature % n_primitives
+        values = th.ones(int(of.sum()), dtype=dtype, device=edges.device)
+        if feature >= n_primitives:
+            values = options[of, 4].to(dtype) * scale
+        counts = th.bincount(source[of], minlength=n_slots)
+        crow = th.cat([counts.new_zeros(1), counts.cumsum(0)])
+        with warnings.catch_warnings():  # "CSR support is in beta": the product is all we use
+            warnings.filterwarnings("ignore", "Sparse CSR tensor support is in beta")
+            size = (n_slots, n_slots)  # valid by construction: rows counted, columns sorted
+            matrix = th.sparse_csr_tensor(crow, target[of], values, size, check_invariants=False)
+        matrices.append(matrix)
+    return matrices
 
 
 def slot_head(
