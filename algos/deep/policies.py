@@ -158,6 +158,19 @@ class DeepNavExtractor(BaseFeaturesExtractor):
         return h
 
     @property
+    def reads(self) -> tuple[str, ...]:
+        """The observation keys :meth:`forward` and :func:`option_slots` read (the others may
+        be left out of a batch)."""
+        graph = ("edges",) if self.sparse else ("graph",)
+        return (
+            "slots",
+            "action_mask",
+            *(("grid",) if self.cnn is not None else ()),
+            *(("paths",) if self.n_path_features else ()),
+            *(graph if self.graph_rounds else ()),
+        )
+
+    @property
     def selects(self) -> bool:
         """Whether :meth:`forward` embeds the ``chosen`` slots only (sparse graph observed,
         no message passing); dense observations keep every slot, and their numbers."""

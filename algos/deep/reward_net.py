@@ -15,6 +15,7 @@ moment the reward is used (``SMDPDQN.compute_targets``).
 
 from __future__ import annotations
 
+import hashlib
 from typing import Any
 
 import numpy as np
@@ -23,7 +24,9 @@ from gymnasium import spaces
 from torch import nn
 
 from algos.bias import BiasTable
+from algos.deep.buffers import SHARED_KEYS
 from algos.deep.policies import DeepNavExtractor, head_actions, option_slots, slot_head
+from algos.deep.value_iteration import first_equal_rows
 
 OBS_KEYS = ("grid", "slots", "action_mask")
 OPTIONAL_KEYS = ("graph", "edges", "paths")
@@ -37,9 +40,31 @@ def _keys(obs: Any) -> tuple[str, ...]:
 
 def _row_keys(batch: Any, keys: tuple[str, ...]) -> list[bytes]:
     """The dataset's key of every observation of a batch: its values as float32 bytes, so a
-    uint8 grid and the same grid as a float tensor (a replay sample) are the same state."""
-    arrays = [np.ascontiguousarray(np.asarray(batch[k]), dtype=np.float32) for k in keys]
-    return [b"".join(a[i].tobytes() for a in arrays) for i in range(len(arrays[0]))]
+    uint8 grid and the same grid as a float tensor (a replay sample) are the same state; a
+    key that is the map's (:data:`algos.deep.buffers.SHARED_KEYS`, the edge list) by the
+    SHA-256 digest of its integers, one per distinct row (:func:`_digests`)."""
+    arrays = [
+        np.ascontiguousarray(np.asarray(batch[k]), dtype=np.float32)
+        for k in keys
+        if k not in SHARED_KEYS
+    ]
+    digests = [_digests(np.asarray(batch[k])) for k in keys if k in SHARED_KEYS]
+    return [
+        b"".join([*(a[i].tobytes() for a in arrays), *(d[i] for d in digests)])
+        for i in range(len(arrays[0]))
+    ]
+
+
+def _digests(values: np.ndarray) -> list[bytes]:
+    """SHA-256 of each row's integers (int64), hashed once per distinct row: the states of a
+    map share it, and a replayed batch holds few maps."""
+    rows = np.ascontiguousarray(values)
+    first = first_equal_rows(rows, np.zeros((len(rows), 0), dtype=bool))
+    digests: dict[int, bytes] = {}
+    for b in np.unique(first):
+        whole = np.ascontiguousarray(rows[b], dtype=np.int64)
+        digests[int(b)] = hashlib.sha256(whole.tobytes()).digest()
+    return [digests[int(b)] for b in first]
 
 
 def _key(obs: Any, keys: tuple[str, ...]) -> bytes:
@@ -207,7 +232,9 @@ def fit_reward_net(
     without them its output elsewhere is whatever the commanded states generalise to."""
     if len(data) == 0 or steps <= 0:
         return 0.0
-    all_obs = data.batch(device)
+    # the keys its encoder reads: the edge list of every observation is not copied when no
+    # message passing reads it
+    all_obs = {k: v for k, v in data.batch(device).items() if k in net.encoder.reads}
     all_target = th.as_tensor(data.targets(), dtype=th.float32, device=device)
     if visited is not None:
         seen = {k: visited[k].to(device=device, dtype=all_obs[k].dtype) for k in all_obs}

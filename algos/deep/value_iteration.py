@@ -19,11 +19,13 @@ layer is equivariant to permutations of the slots, and padding slots (no edges) 
 ``log V = -inf`` (``UNREACHABLE``).
 
 Because ``rate`` is one scalar, the fixed point is ``log V(i) = -rate * d(i)`` with ``d(i)``
-the shortest duration to the goal: :func:`shortest_codes` finds it on the graph's integer
-codes in compiled code, outside autograd, and only the product with ``rate`` is
-differentiated (the gradient the ``max`` of every round would pass back). That keeps the layer
-at about 1 ms per batch of 128 where the same rounds as tensor operations took about 7 ms
-with their backward pass (``docs/deep.md``, "Throughput").
+the shortest duration to the goal: :func:`edge_shortest_codes` finds it on the graph's integer
+codes in compiled code, outside autograd (Dijkstra over the options that exist, ``O(E log K)``
+a row), and only the product with ``rate`` is differentiated (the gradient the ``max`` of
+every round would pass back). That keeps the layer at about 1 ms per batch of 128 where the
+same rounds as tensor operations took about 7 ms with their backward pass (``docs/deep.md``,
+"Throughput"). The graph is an edge list (``obs["edges"]``, ``option_graph="sparse"``) or the
+dense ``obs["graph"]``, converted to one (:func:`dense_to_edges`): one code for both.
 """
 
 from __future__ import annotations
@@ -219,8 +221,8 @@ def _edge_rows(
 def first_equal_rows(edges: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """For each batch row, the first row with the same goal and edges (itself if none before
     it): the states of one map share both, so a batch needs one search per map in it. Rows
-    are bucketed by goal, then compared whole (a read of the batch, ~10x cheaper than a
-    search)."""
+    are bucketed by goal, then compared whole (a read of the row, several times cheaper than
+    a search)."""
     first = np.arange(len(edges))
     buckets: dict[bytes, list[int]] = {}
     for b in range(len(edges)):
