@@ -79,6 +79,7 @@ report: demo
 	$(BIN)/python scripts/eval_detector.py results/basket128 results/basket320 --json results/detector.json
 	$(BIN)/ugrl evaluate-deep configs/deep_eval.yaml --out results/deep --force
 	$(BIN)/ugrl evaluate-deep configs/deep_generalise.yaml --out results/deep_generalise --force
+	$(BIN)/python scripts/bench_deep_world.py configs/deep_world.yaml --out results/deep_world
 	$(BIN)/python scripts/deep_ablation.py configs/deep_generalise.yaml --held-out-per-style 5 --out results/deep_ablation
 	$(BIN)/ugrl train configs/deep_generalise.yaml --resume
 	$(BIN)/ugrl evaluate configs/eval_deep_peers.yaml --out results/eval_deep_peers --force

@@ -43,6 +43,14 @@ fraction of the doors the robot has seen shut this episode. Added only then, as 
 channel is, so configs and checkpoints of maps without slow floor or doors load unchanged."""
 
 
+EDGE_WORLD_FEATURES: tuple[str, ...] = ("slow", "door", "door_shut")
+"""``obs["world"][i, (j * P + p) * 3 + f]`` (``world_channels``, dense ``option_graph``): of
+the planned path of option ``p -> j`` from slot ``i``, the fraction of its length on slow
+floor, whether it meets a door (:attr:`envs.world.World.meets`) the robot has not seen, and
+whether it meets one seen shut. What the deep agent's edge model reads to learn what the
+plan's durations miss (``docs/deep.md``, "The world")."""
+
+
 def grid_channels(zone_channel: bool, world_channels: bool = False) -> tuple[str, ...]:
     """The grid's channels, with or without :data:`ZONE_CHANNEL` and :data:`WORLD_CHANNELS`."""
     return (
@@ -151,6 +159,8 @@ def observation_space(
     edges = (default_max_edges(max_via) if max_edges is None else max_edges, len(EDGE_COLUMNS))
     paths = (max_via, len(PRIMITIVES) * len(PATH_FEATURES))
     dense, sparse = option_graph is True, option_graph == "sparse"
+    per_option = (max_via, max_via * len(PRIMITIVES) * len(EDGE_WORLD_FEATURES))
+    world = world_channels and dense
     return spaces.Dict(
         {
             "grid": spaces.Box(0, GRID_SCALE, shape, np.uint8)
@@ -165,6 +175,7 @@ def observation_space(
                 else {}
             ),
             **({"paths": spaces.Box(0.0, 1.0, paths, np.float32)} if option_paths else {}),
+            **({"world": spaces.Box(0.0, 1.0, per_option, np.float32)} if world else {}),
         }
     )
 
@@ -243,6 +254,7 @@ class MapEncoding:
         zone_channel: bool = False,
         world_channels: bool = False,
         max_edges: int = 0,
+        world: World | None = None,
     ) -> None:
         self.gmap = gmap
         self.model = model
@@ -303,6 +315,9 @@ class MapEncoding:
         """``obs["edges"]``: the options padded to ``max_edges`` rows (none when 0)."""
         if max_edges:
             self.edges[: self.n_edges] = own
+        self.world = world
+        """The map's world (``None``: its floor plan), whose option paths ``obs["world"]``
+        describes."""
         self.observations: dict[tuple[Any, ...], dict[str, np.ndarray]] = {}
         """Observations already built (``DeepNavEnv.encode``), by the envs sharing this one."""
 
@@ -332,6 +347,21 @@ class MapEncoding:
         features.setflags(write=False)
         return features
 
+    def edge_world(self, open_doors: Sequence[int], shut_doors: Sequence[int]) -> np.ndarray:
+        """``obs["world"]`` (:data:`EDGE_WORLD_FEATURES`) with the doors ``open_doors`` and
+        ``shut_doors`` seen (all 0 on a map without a world)."""
+        n, n_p, n_f = self.model.n_states, len(PRIMITIVES), len(EDGE_WORLD_FEATURES)
+        out = np.zeros((self.max_via, self.max_via, n_p, n_f), dtype=np.float32)
+        if self.world is not None:
+            meets = self.world.meets.reshape(n, n_p, n, -1).transpose(0, 2, 1, 3)
+            unknown = np.ones(meets.shape[-1], dtype=bool)
+            unknown[list(open_doors)] = unknown[list(shut_doors)] = False
+            slow = self.world.slow_fraction.reshape(n, n_p, n).transpose(0, 2, 1)
+            out[:n, :n, :, 0] = slow
+            out[:n, :n, :, 1] = meets[..., unknown].any(axis=-1)
+            out[:n, :n, :, 2] = meets[..., list(shut_doors)].any(axis=-1)
+        return out.reshape(self.max_via, -1)
+
     @functools.cached_property
     def shortest(self) -> np.ndarray:
         """Duration of the task-optimal route to ``model.goal`` from every via point (read-only),
@@ -352,6 +382,7 @@ class MapEncoding:
         option_graph: OptionGraph = False,
         option_paths: bool = False,
         shut_doors: Sequence[int] = (),
+        open_doors: Sequence[int] | None = None,
     ) -> dict[str, np.ndarray]:
         """The observation of the robot at via point ``robot`` heading for ``goal``.
 
@@ -360,6 +391,8 @@ class MapEncoding:
             options; ``durations`` their durations (time units).
         :param action_mask: the applicable padded actions (the env's whole option space).
         :param shut_doors: the doors the robot has seen shut (with ``world_channels``).
+        :param open_doors: the doors it has seen open: with them, ``obs["world"]``
+            (:meth:`edge_world`; ``None``: no such key).
         """
         n = self.model.n_states
         grid = self.base_grid.copy()
@@ -395,6 +428,8 @@ class MapEncoding:
             own = self.path_features[robot].transpose(1, 0, 2).reshape(n, -1)
             obs["paths"] = np.zeros((self.max_via, own.shape[1]), dtype=np.float32)
             obs["paths"][:n] = own
+        if open_doors is not None:
+            obs["world"] = self.edge_world(open_doors, shut_doors)
         return obs
 
 
@@ -447,6 +482,8 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
     | ``edges`` | ``Box(0, 255, (max_edges, 5), int16)`` | its options as an edge list |
     |  | | (``option_graph="sparse"``, ``EDGE_COLUMNS``) |
     | ``paths`` | ``Box(0, 1, (max_via, 8))`` | its options' path features (``option_paths``) |
+    | ``world`` | ``Box(0, 1, (max_via, 6 max_via))`` | per option: slow, door, door seen shut |
+    |  | | (``world_channels``, dense ``option_graph``; ``EDGE_WORLD_FEATURES``) |
 
     ``G = grid_size``; the map is resampled to ``G x G`` (obstacle fraction per block), each
     value ``v`` in [0, 1] stored as ``round(255 * v)`` (``GRID_SCALE``). Slot
@@ -465,7 +502,8 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
     ## Starting State
     The drawn map's start, or with ``random_start`` a uniformly random non-goal via point
     where some option applies.
-    ``options={"map": i}`` picks map ``i``; ``options={"start": name}`` a start via point.
+    ``options={"map": i}`` picks map ``i``; ``options={"start": name}`` a start via point;
+    ``options={"doors_shut": [...]}`` (one ``bool`` per door) the episode's doors, undrawn.
 
     ## Episode End
     ``terminated`` on reaching the goal; ``truncated`` after ``max_options`` options. The
@@ -577,6 +615,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
                     zone_channel=zone_channel,
                     world_channels=world_channels,
                     max_edges=self.max_edges if option_graph == "sparse" else 0,
+                    world=world,
                 )
             )
         self.observation_space = observation_space(  # type: ignore[assignment]
@@ -639,7 +678,10 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         """
         model, s, n_p = self.model, self.state, len(PRIMITIVES)
         shut = tuple(np.flatnonzero(self.doors_shut & self.doors_known).tolist())
-        key = (s, self.phase, self.grid_dtype, self.option_graph, self.option_paths, shut)
+        seen_open = tuple(np.flatnonzero(~self.doors_shut & self.doors_known).tolist())
+        per_option = self.world_channels and self.option_graph is True  # obs["world"]
+        key: tuple[Any, ...] = (s, self.phase, self.grid_dtype, self.option_graph)
+        key += (self.option_paths, shut, *((seen_open,) if per_option else ()))
         obs = self.current.observations.get(key)
         if obs is None:
             obs = self.current.observe(
@@ -653,6 +695,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
                 self.option_graph,
                 self.option_paths,
                 shut if self.world_channels else (),
+                seen_open if per_option else None,
             )
             self.current.observations[key] = obs
         return {name: array.copy() for name, array in obs.items()}
@@ -703,7 +746,17 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         self.options_taken = 0
         self.elapsed = 0.0
         world = self.worlds[self.map_index]
-        self.doors_shut = np.zeros(0, dtype=bool) if world is None else world.draw(self.np_random)
+        if world is None:
+            self.doors_shut = np.zeros(0, dtype=bool)
+        elif "doors_shut" in options:  # an evaluation that goes through every draw
+            self.doors_shut = np.asarray(options["doors_shut"], dtype=bool).reshape(-1)
+            if self.doors_shut.shape != (world.n_doors,):
+                raise ValueError(
+                    f"options['doors_shut'] needs {world.n_doors} values (one per door), "
+                    f"got {self.doors_shut.shape[0]}"
+                )
+        else:
+            self.doors_shut = world.draw(self.np_random)
         self.doors_known = np.zeros(0, dtype=bool) if world is None else world.in_sight(self.state)
         return self.encode(), {"map": self.current.gmap.name, "action_mask": self.action_masks()}
 

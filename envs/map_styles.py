@@ -17,6 +17,7 @@ always give the same map. Pictures and per-style descriptions: ``docs/maps.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import zlib
 from collections.abc import Callable, Sequence
@@ -955,6 +956,31 @@ def furnish(gmap: GridMap, seed: int, *, doors: int = 1, rugs: int = 2) -> GridM
         if not spans or np.isfinite(world.exact.durations(0.99)).all():
             return out  # the options go round every door from every via point
         spans.pop()
+
+
+def slow_route(gmap: GridMap, cover: float, width: float = 1.5) -> GridMap:
+    """``gmap`` with slow floor laid along the middle ``cover`` of its plan's task-optimal
+    route from ``start`` (the free cells within ``width`` of it): a map built so that the
+    floor plan's best route is wrong, where the world's optimum may go round. Named
+    ``<name>-rug<percent>``; ``cover`` 0 gives ``gmap`` itself."""
+    if not 0.0 <= cover <= 1.0:
+        raise ValueError(f"slow_route: cover must be in [0, 1], got {cover}")
+    if cover == 0.0:
+        return gmap
+    route = _route_cells(gmap, build_option_model(gmap))
+    lo = int(len(route) * (1.0 - cover) / 2.0)
+    middle = route[lo : max(len(route) - lo, lo + 1)]
+    rr, cc = np.indices(gmap.shape)
+    near = np.zeros(gmap.shape, dtype=bool)
+    for r, c in middle:
+        near |= np.hypot(rr - r, cc - c) <= width
+    out = dataclasses.replace(
+        gmap,
+        name=f"{gmap.name}-rug{round(cover * 100)}",
+        slow=gmap.slow | (near & ~(gmap.walls | gmap.zones | gmap.doors)),
+    )
+    validate(out, source=f"slow_route({gmap.name!r}, {cover})")
+    return out
 
 
 @functools.lru_cache(maxsize=1024)

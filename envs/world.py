@@ -38,7 +38,7 @@ from scipy import ndimage
 
 from envs.maps import GridMap
 from envs.smdp import OptionModel, Outcomes
-from envs.smdp_values import scaled_task
+from envs.smdp_values import greedy_policy, scaled_task, task_q_values
 from envs.supervisor import SafetySupervisor, densify, round_cells
 
 PLANS: tuple[str, ...] = ("floor", "true_expected")
@@ -195,11 +195,44 @@ class World:
     def n_doors(self) -> int:
         return len(self.doors)
 
+    @functools.cached_property
+    def slow_fraction(self) -> np.ndarray:
+        """Per plan option ``(state, action)``: the fraction of its path's length on slow
+        floor (0 on inapplicable options); what the deep agent sees of a path's rugs."""
+        out = np.zeros_like(self.model.duration)
+        for (s, a), trace in self._traces.items():
+            steps = np.hypot(*np.diff(trace.dense, axis=0).T)
+            mid = round_cells((trace.dense[1:] + trace.dense[:-1]) / 2.0)
+            total = steps.sum()
+            slow = steps[self.gmap.slow[mid[:, 0], mid[:, 1]]].sum()
+            out[s, a] = slow / total if total > 0 else 0.0
+        return out
+
+    @functools.cached_property
+    def meets(self) -> np.ndarray:
+        """``bool`` per plan option and door, ``(n_states, n_actions, n_doors)``: the door,
+        shut, stops the option (its path comes within ``clearance`` of it)."""
+        out = np.zeros((*self.model.duration.shape, self.n_doors), dtype=bool)
+        for (s, a), trace in self._traces.items():
+            out[s, a] = trace.block < _NEVER
+        return out
+
     def draw(self, rng: np.random.Generator) -> np.ndarray:
         """An episode's doors: ``bool`` per door, ``True`` when shut."""
         if not self.doors:
             return np.zeros(0, dtype=bool)
         return rng.random(self.n_doors) < self.settings.door_shut_p
+
+    def draws(self) -> list[tuple[float, np.ndarray]]:
+        """Every episode's doors with its probability (:meth:`draw`'s outcomes; those of
+        probability 0 left out): what an exact evaluation of a policy goes through."""
+        p = self.settings.door_shut_p
+        out = []
+        for bits in itertools.product((False, True), repeat=self.n_doors):
+            chance = math.prod(p if b else 1.0 - p for b in bits)
+            if chance > 0.0:
+                out.append((chance, np.array(bits, dtype=bool)))
+        return out
 
     def in_sight(self, state: int) -> np.ndarray:
         """``bool`` per door: the doors within ``door_sight`` of via point ``state``."""
@@ -332,6 +365,25 @@ class WorldModel:
             times.setflags(write=False)
             self._durations[gamma] = times
         return self._durations[gamma]
+
+    def plan_durations(self, gamma: float) -> np.ndarray:
+        """Expected duration from each via point at an episode's start of the floor plan's
+        planner executed in the world (``plan_ratio`` of ``ugrl evaluate-deep``): the
+        task-optimal option of the plan, planned again with the doors seen shut as walls
+        (the options they stop left out), blind to slow floor and to the chance a door is
+        shut. ``inf`` where it may never arrive."""
+        plan = self.world.model
+        policies: dict[bytes, np.ndarray] = {}
+        policy = np.zeros(self.model.n_states, dtype=np.int64)
+        for (via, known), state in self.index.items():
+            shut = np.frombuffer(known, dtype=np.int8) == SHUT
+            key = shut.tobytes()
+            if key not in policies:
+                mask = plan.mask & ~self.world.meets[:, :, shut].any(axis=-1)
+                blind = dataclasses.replace(plan, mask=mask, outcomes=None)
+                policies[key] = greedy_policy(blind, task_q_values(blind, gamma))
+            policy[state] = policies[key][via]
+        return self.per_via(expected_durations(self.model, policy))
 
     def per_via(self, table: np.ndarray) -> np.ndarray:
         """A per-state table averaged over the start knowledge of each via point (the

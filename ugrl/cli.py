@@ -397,6 +397,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     deep.add_argument("--maps", nargs="+", metavar="FILE", help="map files for --checkpoint")
     deep.add_argument(
+        "--adapt",
+        action="store_true",
+        help="with --checkpoint: also fine-tune it and train the tabular learner from scratch "
+        "on each map (samples to the threshold; evaluate.adapt_budget of the run)",
+    )
+    deep.add_argument(
         "--seeds", nargs="+", type=int, metavar="K", help="override evaluate.seeds of CONFIG"
     )
     deep.set_defaults(run=_lazy("ugrl.deep.commands:evaluate_deep_command"))

@@ -13,6 +13,7 @@ A state with no applicable option (the goal) gets 0 everywhere, as ``algos.bound
 
 from __future__ import annotations
 
+import math
 import warnings
 from typing import Any
 
@@ -23,8 +24,9 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_
 from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.dqn.policies import DQNPolicy
 from torch import nn
+from torch.nn import functional as F
 
-from algos.deep.value_iteration import GraphValueIteration
+from algos.deep.value_iteration import UNREACHABLE, GraphValueIteration
 
 MASKED_VALUE = -1.0e9
 """Value of an inapplicable option: finite, so ``0 * value`` stays 0 (no NaN)."""
@@ -96,10 +98,15 @@ class DeepNavExtractor(BaseFeaturesExtractor):
         n_feat = slot_shape[1]
         paths_shape = getattr(observation_space.spaces.get("paths"), "shape", None)
         self.n_path_features = 0 if paths_shape is None else int(paths_shape[-1])
+        world_shape = getattr(observation_space.spaces.get("world"), "shape", None)
+        # the world features of the robot's options to each slot (envs.deep_nav.EDGE_WORLD_FEATURES)
+        self.n_world_features = 0 if world_shape is None else int(world_shape[-1]) // slot_shape[0]
         # slot features, the robot's own slot features, the robot's options to the slot
         # (their path features, when observed: what a rule over paths reads), the map
         self.slot_mlp = nn.Sequential(
-            nn.Linear(2 * n_feat + self.n_path_features + map_dim, features_dim),
+            nn.Linear(
+                2 * n_feat + self.n_path_features + self.n_world_features + map_dim, features_dim
+            ),
             nn.ReLU(),
             nn.Linear(features_dim, features_dim),
             nn.ReLU(),
@@ -167,6 +174,7 @@ class DeepNavExtractor(BaseFeaturesExtractor):
             "action_mask",
             *(("grid",) if self.cnn is not None else ()),
             *(("paths",) if self.n_path_features else ()),
+            *(("world",) if self.n_world_features else ()),
             *(graph if self.graph_rounds else ()),
         )
 
@@ -189,6 +197,10 @@ class DeepNavExtractor(BaseFeaturesExtractor):
         parts = [slots, robot]
         if self.n_path_features:
             parts.append(observations["paths"].float())
+        if self.n_world_features:
+            world = observations["world"].float()  # (B, i, j * P * F): the robot's row
+            own = (world * slots[:, :, 7:8]).sum(dim=1)
+            parts.append(own.reshape(world.shape[0], k, self.n_world_features))
         if self.cnn is not None:
             map_emb = self.cnn(observations["grid"].float() * self.grid_scale)
             parts.append(map_emb.unsqueeze(1).expand(-1, k, -1))
@@ -265,6 +277,130 @@ def head_actions(head: nn.Module, features: th.Tensor, chosen: th.Tensor | None)
     return slots_to_actions(out)
 
 
+SHUT_FEATURE = 2
+"""Index of ``door_shut`` in :data:`envs.deep_nav.EDGE_WORLD_FEATURES`."""
+SURE = 0.01
+"""Failure chance below which an edge counts as sure (what is left after a failure)."""
+
+
+class EdgeModel(nn.Module):
+    """What the plan's durations miss, learned per option from what its path crosses.
+
+    Reads each option's :data:`envs.deep_nav.EDGE_WORLD_FEATURES` (slow fraction, an unseen
+    door on it, a door seen shut) and its planned duration ``d``, and predicts three things
+    the world makes of it: the duration multiplier when the option arrives (``exp(m)``), the
+    chance it does not (``sigmoid(f)``: a shut door), and the time of the turn back then
+    (``d * exp(b)``). :meth:`durations` turns them into the effective duration of every
+    edge for :class:`GraphValueIteration` (the same value iteration, on corrected edges), so
+    a correction learned on one map's rugs and doors applies to every option of every map,
+    on every hop of a route. Trained by regression on the options the agent executed
+    (:meth:`loss`), never by the critics' TD error; starts as the plan (``m = b = 0``,
+    ``sigmoid(f) = 3e-4``).
+    """
+
+    FAIL_BIAS = -8.0
+    """Initial ``f``: the plan's view that an option always arrives."""
+
+    def __init__(self, n_primitives: int, n_features: int = 3, hidden: int = 32) -> None:
+        super().__init__()
+        self.n_primitives = n_primitives
+        self.n_features = n_features
+        self.net = nn.Sequential(
+            nn.Linear(n_features + 1, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU()
+        )
+        self.out = nn.Linear(hidden, 3)
+        nn.init.zeros_(self.out.weight)
+        with th.no_grad():
+            self.out.bias.copy_(th.tensor([0.0, self.FAIL_BIAS, 0.0]))
+
+    def forward(self, features: th.Tensor, planned: th.Tensor) -> th.Tensor:
+        """``(..., 3)``: ``m``, ``f``, ``b`` of options with ``features`` ``(..., F)`` and
+        normalised planned durations ``planned`` ``(...)``."""
+        return self.out(self.net(th.cat([features, planned.unsqueeze(-1)], dim=-1)))
+
+    def planned(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        """``(applicable, d)`` of every edge ``(B, K, K, P)``: the graph's durations, the
+        robot's row at the slots' full precision."""
+        slots, graph = obs["slots"], obs["graph"].float()  # type: ignore[index]
+        b, k, p = slots.shape[0], slots.shape[1], self.n_primitives
+        edges = graph.reshape(b, k, k, 2 * p)
+        applicable = edges[..., :p] > 127.0
+        planned = edges[..., p:] / 255.0
+        robot = slots[:, :, 7].argmax(dim=1)
+        planned[th.arange(b, device=slots.device), robot] = slots[:, :, 10 + p : 10 + 2 * p]
+        return applicable, planned
+
+    def features(self, obs: PyTorchObs) -> th.Tensor:
+        world = obs["world"].float()  # type: ignore[index]
+        b, k = world.shape[0], world.shape[1]
+        return world.reshape(b, k, k, self.n_primitives, self.n_features)
+
+    def durations(self, obs: PyTorchObs, prior: GraphValueIteration) -> th.Tensor:
+        """Effective normalised duration of every edge, ``(B, K, K, P)`` (``inf``: none).
+
+        An edge that may fail (``q = 1 - sigmoid(f)`` it arrives) is worth trying from ``i``
+        for ``q g^(d e^m) V(j) + (1 - q) g^(back) V_alt(i)``, ``V`` the values with every
+        edge tried once (``g^(d e^m) q``, no fallback), ``V_alt`` with the edges that fail
+        with less than :data:`SURE` only (what is left when it fails);
+        its effective duration is the one that gives ``g^(d_eff) V(j)`` that value, never
+        below ``d e^m``. An edge through a door seen shut is no edge (the plan with that
+        door a wall, as the robot sees it). Outside autograd: the critics' TD error does not
+        reach this model.
+        """
+        with th.no_grad():
+            applicable, planned = self.planned(obs)
+            features = self.features(obs)
+            # a door seen shut is a wall: what the robot sees, not a chance to learn
+            applicable = applicable & (features[..., SHUT_FEATURE] < 0.5)
+            m, f, back = self(features, planned).unbind(-1)
+            arrive = planned * m.exp()
+            log_fail = F.logsigmoid(f)
+            log_arrive = F.logsigmoid(-f)
+            goal = obs["slots"][:, :, 8] > 0.5  # type: ignore[index]
+            inf = th.full_like(arrive, float("inf"))
+            rate = prior.log_rate.exp()
+            once = th.where(applicable, arrive - log_arrive / rate, inf)  # tried once, no return
+            sure = th.where(applicable & (log_fail < math.log(SURE)), arrive, inf)
+            log_v = prior.log_values(None, goal, once)  # (B, K)
+            log_alt = prior.log_values(None, goal, sure)
+            fallback = log_alt[:, :, None, None] - log_v[:, None, :, None]  # V_alt(i) / V(j)
+            tried = th.logaddexp(
+                log_arrive - rate * arrive,
+                log_fail - rate * planned * back.exp() + fallback.clamp(max=-UNREACHABLE),
+            )
+            effective = th.maximum(arrive, -tried / rate)
+            return th.where(applicable, effective, inf)
+
+    def loss(
+        self,
+        obs: PyTorchObs,
+        actions: th.Tensor,
+        durations: th.Tensor,
+        next_obs: PyTorchObs,
+    ) -> th.Tensor:
+        """Regression on executed options: ``actions`` ``(B, 1)``, their normalised world
+        durations ``(B,)``; arrived when the robot's slot in ``next_obs`` is the target,
+        turned back when it is the start."""
+        slots = obs["slots"]  # type: ignore[index]
+        b, k = slots.shape[0], slots.shape[1]
+        rows = th.arange(b, device=slots.device)
+        primitive = actions.reshape(-1).long().div(k, rounding_mode="floor")
+        target = actions.reshape(-1).long() % k
+        robot = slots[:, :, 7].argmax(dim=1)
+        after = next_obs["slots"][:, :, 7].argmax(dim=1)  # type: ignore[index]
+        features = self.features(obs)[rows, robot, target, primitive]
+        planned = slots[rows, target, 10 + self.n_primitives + primitive].clamp(min=1e-4)
+        m, f, back = self(features, planned).unbind(-1)
+        arrived, turned = after == target, after == robot
+        ratio = (durations / planned).clamp(min=1e-4).log()
+        loss = F.binary_cross_entropy_with_logits(f, (~arrived).float())
+        if arrived.any():
+            loss = loss + F.mse_loss(m[arrived], ratio[arrived])
+        if turned.any():
+            loss = loss + F.mse_loss(back[turned], ratio[turned])
+        return loss
+
+
 class SlotQNetwork(BasePolicy):
     """Task critic ``Q_T`` and composite critic ``Q_C`` on one shared encoder, both masked.
 
@@ -308,6 +444,9 @@ class SlotQNetwork(BasePolicy):
         self.comp_head = slot_head(features_dim, self.n_primitives, self.net_arch, activation_fn)
         self.value_prior = value_prior
         self.prior: GraphValueIteration | None = None
+        self.edge_model: EdgeModel | None = None
+        """The learned per-edge correction of the plan (with ``value_prior`` and an observed
+        world, ``obs["world"]``)."""
         if value_prior is not None:
             keys = observation_space.spaces  # type: ignore[attr-defined]
             if "graph" not in keys and "edges" not in keys:
@@ -315,6 +454,8 @@ class SlotQNetwork(BasePolicy):
                     "value_prior needs the option graph: env option_graph=True or 'sparse'"
                 )
             self.prior = GraphValueIteration(n_primitives=self.n_primitives, **value_prior)
+            if "world" in keys and "graph" in keys:  # the edge model reads the dense graph
+                self.edge_model = EdgeModel(self.n_primitives)
             for head in (self.task_head, self.comp_head):
                 last = [m for m in head if isinstance(m, nn.Linear)][-1]
                 nn.init.zeros_(last.weight)
@@ -337,7 +478,9 @@ class SlotQNetwork(BasePolicy):
         if self.prior is not None:
             # relative residuals: the bounds, and so the user reward, scale with V_T, and
             # values far from the goal are small, where an additive error would reorder them
-            prior = self.prior(obs)
+            edges = self.edge_model
+            durations = None if edges is None else edges.durations(obs, self.prior)
+            prior = self.prior(obs, durations)
             q_task, q_comp = prior * th.exp(q_task), prior * th.exp(q_comp)
         return apply_mask(q_task, mask), apply_mask(q_comp, mask)
 

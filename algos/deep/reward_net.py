@@ -29,9 +29,9 @@ from algos.deep.policies import DeepNavExtractor, head_actions, option_slots, sl
 from algos.deep.value_iteration import first_equal_rows
 
 OBS_KEYS = ("grid", "slots", "action_mask")
-OPTIONAL_KEYS = ("graph", "edges", "paths")
+OPTIONAL_KEYS = ("graph", "edges", "paths", "world")
 """Observation keys kept when present (``DeepNavEnv(option_graph=True or "sparse",
-option_paths=True)``)."""
+option_paths=True)``, and ``world`` with ``world_channels`` and the dense graph)."""
 
 
 def _keys(obs: Any) -> tuple[str, ...]:

@@ -25,6 +25,7 @@ update every 500 steps, 1000 warm-up steps, and exploration decaying over 30% of
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, ClassVar, NamedTuple
 
@@ -82,6 +83,8 @@ class SMDPDQN(DQN):
     :param reward_net_kwargs: kwargs of :class:`algos.deep.reward_net.UserRewardNet`.
     :param reward_learning_rate: Adam step size of the user-reward network.
     :param reward_gradient_steps: reward-net steps per ``train`` call while commands exist.
+    :param edge_gradient_steps: edge-model steps per critic step, when the policy has one
+        (:class:`algos.deep.policies.EdgeModel`).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"DeepNavQPolicy": DeepNavQPolicy}
@@ -120,6 +123,7 @@ class SMDPDQN(DQN):
         reward_net_kwargs: dict[str, Any] | None = None,
         reward_learning_rate: float = 1e-3,
         reward_gradient_steps: int = 4,
+        edge_gradient_steps: int = 8,
         _init_setup_model: bool = True,
     ) -> None:
         if beta < 0:
@@ -129,6 +133,9 @@ class SMDPDQN(DQN):
         self.reward_net_kwargs = reward_net_kwargs or {}
         self.reward_learning_rate = reward_learning_rate
         self.reward_gradient_steps = reward_gradient_steps
+        if edge_gradient_steps < 1:
+            raise ValueError(f"edge_gradient_steps must be >= 1, got {edge_gradient_steps}")
+        self.edge_gradient_steps = edge_gradient_steps
         self.commands = CommandDataset()
         self.command_log_records = 0
         """Records of the run's command log whose commands are in ``commands`` (resume)."""
@@ -261,7 +268,7 @@ class SMDPDQN(DQN):
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         reward_loss = 0.0
-        losses_task, losses_comp, user, clamped = [], [], [], []
+        losses_task, losses_comp, losses_edge, user, clamped = [], [], [], [], []
         for step in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             if step == 0 and len(self.commands):
@@ -277,6 +284,8 @@ class SMDPDQN(DQN):
             loss.backward()
             th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
             self.policy.optimizer.step()
+            if self.q_net.edge_model is not None:
+                losses_edge.append(self.fit_edge_model(replay_data, batch_size))
             losses_task.append(loss_task.item())
             losses_comp.append(loss_comp.item())
             user.append(targets.user_reward.flatten())
@@ -291,11 +300,43 @@ class SMDPDQN(DQN):
         self.logger.record("train/loss_task", float(np.mean(losses_task)))
         self.logger.record("train/loss_comp", float(np.mean(losses_comp)))
         self.logger.record("train/loss_user_reward", reward_loss)
+        if losses_edge:
+            self.logger.record("train/loss_edge", float(np.mean(losses_edge)))
         self.logger.record("user_reward/clamp_rate", float(active.float().mean()))
         self.logger.record("user_reward/mean", float(r_user.mean()))
         self.logger.record("user_reward/min", float(r_user.min()))
         self.logger.record("user_reward/max", float(r_user.max()))
         self.logger.record("user_reward/commands", self.commands.n_commands)
+
+    def fit_edge_model(self, replay_data: DictReplayBufferSamples, batch_size: int) -> float:
+        """``edge_gradient_steps`` regression steps of the edge model (the first on the
+        critics' batch, the others on fresh ones): supervised on every executed option, it
+        may take more steps than the critics; the policy's optimizer holds its weights, and
+        only it has gradients here. Returns the last loss."""
+        loss = th.zeros(())
+        for step in range(self.edge_gradient_steps):
+            if step:
+                replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            loss = self.edge_loss(replay_data)
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            self.policy.optimizer.step()
+        return float(loss.item())
+
+    def edge_loss(self, replay_data: DictReplayBufferSamples) -> th.Tensor:
+        """The edge model's regression loss on a batch (:meth:`EdgeModel.loss`): each
+        option's world duration, ``log(gamma ** tau) / log(gamma)``, over ``option_range /
+        speed`` as the observation normalises it."""
+        assert self.q_net.edge_model is not None and self.q_net.value_prior is not None
+        assert replay_data.discounts is not None  # an SMDPReplayBuffer's
+        scale = math.log(self.gamma) * self.q_net.value_prior["max_duration"]
+        durations = th.log(replay_data.discounts.clamp(min=1e-30)).reshape(-1) / scale
+        return self.q_net.edge_model.loss(
+            replay_data.observations,
+            replay_data.actions,
+            durations,
+            replay_data.next_observations,
+        )
 
     @property
     def clamp_rate(self) -> float:

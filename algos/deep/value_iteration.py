@@ -284,6 +284,29 @@ def shortest_codes(
     return edge_shortest_codes(dense_to_edges(graph, n_primitives), goal, max_rounds)
 
 
+def shortest_float(
+    durations: th.Tensor, goal: th.Tensor, max_rounds: int | None = None
+) -> th.Tensor:
+    """Shortest route to the goal from every slot over float edge durations, ``(batch, K)``.
+
+    ``durations`` is ``(batch, K, K, P)``: option ``p`` from slot ``i`` to ``j`` takes
+    ``durations[b, i, j, p]`` (``inf``: no such edge). Synchronous Bellman-Ford rounds as
+    tensor operations, outside autograd (``inf``: no route); what the layer runs when an
+    edge model corrects the observed durations (:class:`algos.deep.policies.EdgeModel`).
+    """
+    with th.no_grad():
+        step = durations.amin(dim=-1)  # (B, i, j): the quicker primitive
+        zero = th.zeros_like(step[:, :, 0])
+        inf = th.full_like(zero, float("inf"))
+        values = th.where(goal, zero, inf)
+        for _ in range(step.shape[1] - 1 if max_rounds is None else max_rounds):
+            relaxed = th.where(goal, zero, (step + values.unsqueeze(1)).amin(dim=-1))
+            if th.equal(relaxed, values):
+                break
+            values = relaxed
+    return values
+
+
 class GraphValueIteration(nn.Module):
     """``Q_prior`` of the robot's options, ``(batch, n_primitives * K)``, from the observation.
 
@@ -315,9 +338,15 @@ class GraphValueIteration(nn.Module):
         self.rounds_used = 0
         """Rounds the last forward pass needed to reach the fixed point (diagnostics)."""
 
-    def log_values(self, edges: th.Tensor, goal: th.Tensor) -> th.Tensor:
+    def log_values(
+        self, edges: th.Tensor | None, goal: th.Tensor, durations: th.Tensor | None = None
+    ) -> th.Tensor:
         """``log V`` of every slot, ``(batch, K)``, iterated to the fixed point, over option
         edge lists ``(batch, E, 5)`` (:func:`option_edges` of an observation).
+
+        ``durations``: ``(batch, K, K, P)`` normalised edge durations that replace the
+        edges' (``inf`` where no edge), from a learned per-edge correction
+        (:func:`shortest_float`; ``edges`` is then not read); ``None``: the edges' own codes.
 
         ``rate`` is one scalar, so the best route of the log-space Bellman-Ford is the
         shortest one and ``log V = -rate * d(route)``: the shortest durations are found once,
@@ -325,10 +354,17 @@ class GraphValueIteration(nn.Module):
         and only the product with ``rate`` is differentiated, the same gradient as through
         the ``max`` of every round.
         """
-        codes = edge_shortest_codes(edges, goal, self.max_rounds)
-        self.rounds_used = codes.rounds
-        reachable = codes.durations < float(NO_ROUTE)
-        scaled = -self.log_rate.exp() * (codes.durations * GRAPH_SCALE)
+        if durations is not None:
+            shortest = shortest_float(durations, goal, self.max_rounds)
+            reachable = th.isfinite(shortest)
+            shortest = th.where(reachable, shortest, th.zeros_like(shortest))
+        else:
+            assert edges is not None, "log_values needs edges or durations"
+            codes = edge_shortest_codes(edges, goal, self.max_rounds)
+            self.rounds_used = codes.rounds
+            reachable = codes.durations < float(NO_ROUTE)
+            shortest = codes.durations * GRAPH_SCALE
+        scaled = -self.log_rate.exp() * shortest
         return th.where(reachable, scaled.clamp(min=UNREACHABLE), th.full_like(scaled, UNREACHABLE))
 
     def option_edges(self, observations: dict[str, th.Tensor]) -> th.Tensor:
@@ -338,14 +374,26 @@ class GraphValueIteration(nn.Module):
             return observations["edges"]
         return dense_to_edges(observations["graph"], self.n_primitives)
 
-    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:
+    def forward(
+        self, observations: dict[str, th.Tensor], durations: th.Tensor | None = None
+    ) -> th.Tensor:
+        """``Q_prior`` of the robot's options; ``durations`` as in :meth:`log_values` (the
+        robot's own options then take theirs from its row, where ``inf`` is no option)."""
         slots = observations["slots"]
         goal = slots[:, :, 8] > 0.5
-        values = self.log_values(self.option_edges(observations), goal)  # (B, K)
+        edges = None if durations is not None else self.option_edges(observations)
+        values = self.log_values(edges, goal, durations)  # (B, K)
         p = self.n_primitives
         # the robot's own options (slot features: from the robot's via point), full precision
         applicable = slots[:, :, 10 : 10 + p] > 0.5  # (B, K, P): option p -> k
-        durations = slots[:, :, 10 + p : 10 + 2 * p]
+        if durations is None:
+            own = slots[:, :, 10 + p : 10 + 2 * p]
+        else:
+            robot = slots[:, :, 7].argmax(dim=1)
+            own = durations[th.arange(len(robot), device=robot.device), robot]  # (B, K, P)
+            applicable = applicable & th.isfinite(own)
+            own = th.where(applicable, own, th.zeros_like(own))
+        durations = own
         log_q = values.unsqueeze(-1) - self.log_rate.exp() * durations
         reachable = applicable & (values.unsqueeze(-1) > UNREACHABLE / 2)
         q = th.where(reachable, th.exp(self.log_reward + log_q), th.zeros_like(log_q))

@@ -107,6 +107,7 @@ def make_agent(
         reward_net_kwargs={"encoder_kwargs": encoder},
         reward_learning_rate=a.reward_learning_rate,
         reward_gradient_steps=a.reward_gradient_steps,
+        edge_gradient_steps=a.edge_gradient_steps,
         tensorboard_log=tensorboard_log,
         seed=config.seed,
         device=config.train.device,

@@ -103,12 +103,19 @@ class CurveCallback(BaseCallback):
     """Greedy evaluation every ``every`` samples; the clock excludes evaluation time."""
 
     def __init__(
-        self, env: DeepNavEnv, every: int, curve: Curve, stop_at: float | None = None
+        self,
+        env: DeepNavEnv,
+        every: int,
+        curve: Curve,
+        stop_at: float | None = None,
+        stop_ratio: float | None = None,
     ) -> None:
         super().__init__()
         self.env, self.every, self.curve, self._next = env, every, curve, 0
         self.stop_at = stop_at
-        """Stop training once the greedy success reaches this (adaptation runs)."""
+        """Stop training once the greedy success reaches this (adaptation runs)..."""
+        self.stop_ratio = stop_ratio
+        """... and its duration ratio is at most this (``None``: any)."""
         self._t0, self._eval_s = 0.0, 0.0
 
     def _on_training_start(self) -> None:
@@ -124,6 +131,7 @@ class CurveCallback(BaseCallback):
             self._eval_s += time.perf_counter() - started
             self.curve.add(self.num_timesteps, stats.success, stats.ratio, wall)
             self._next += self.every
-            if self.stop_at is not None and stats.success >= self.stop_at:
+            reached = self.stop_at is not None and stats.success >= self.stop_at
+            if reached and (self.stop_ratio is None or stats.ratio <= self.stop_ratio):
                 return False
         return True

@@ -100,7 +100,8 @@ SAVED: tuple[str, ...] = (
 REBUILT: tuple[str, ...] = (
     # hyperparameters and spaces: make_agent(config) sets them again
     "action_noise", "action_space", "batch_norm_stats", "batch_norm_stats_target",
-    "batch_size", "beta", "bounds", "buffer_size", "device", "env", "exploration_final_eps",
+    "batch_size", "beta", "bounds", "buffer_size", "device", "edge_gradient_steps", "env",
+    "exploration_final_eps",
     "exploration_fraction", "exploration_initial_eps", "exploration_schedule", "gamma",
     "gradient_steps", "learning_rate", "learning_starts", "lr_schedule", "max_grad_norm",
     "n_envs", "n_steps", "observation_space", "optimize_memory_usage", "policy_class",

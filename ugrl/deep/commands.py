@@ -39,10 +39,12 @@ def evaluate_deep_command(args: argparse.Namespace) -> int:
         if args.config is not None:
             print("ugrl: error: give a CONFIG or --checkpoint, not both", file=sys.stderr)
             return 2
-        evaluate_checkpoint(Path(args.checkpoint), [Path(m) for m in args.maps or []], out)
+        maps = [Path(m) for m in args.maps or []]
+        evaluate_checkpoint(Path(args.checkpoint), maps, out, adapt=args.adapt)
     else:
-        if args.maps:
-            print("ugrl: error: --maps needs --checkpoint", file=sys.stderr)
+        if args.maps or args.adapt:
+            flag = "--maps" if args.maps else "--adapt"
+            print(f"ugrl: error: {flag} needs --checkpoint", file=sys.stderr)
             return 2
         config = load_deep_config(args.config or DEFAULT_CONFIG)
         if args.seeds:

@@ -92,6 +92,13 @@ class StyledMapsConfig(Section):
         0, ge=0, le=4, description="doors per map (envs.map_styles.furnish; 0 and rugs 0: none)"
     )
     rugs: int = Field(0, ge=0, le=8, description="slow-floor rugs per map (furnish)")
+    route_rug: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="slow floor along this fraction of the plan's best route "
+        "(envs.map_styles.slow_route: maps built so that the floor plan is wrong)",
+    )
 
     @model_validator(mode="after")
     def _known(self) -> StyledMapsConfig:
@@ -111,15 +118,15 @@ class StyledMapsConfig(Section):
             for style in self.styles
             for gmap in _styled_maps(style, self.count, self.size_range, self.first_seed, max_via)
         ]
-        if not (self.doors or self.rugs):
+        if not (self.doors or self.rugs or self.route_rug):
             return plain
-        from envs.map_styles import furnish
+        from envs.map_styles import furnish, slow_route
 
         # each map furnished from its own seed (the name's -s<seed>), so the same map of a
         # style gets the same world in every list that names it
         seeds = [self.first_seed + k for _ in self.styles for k in range(self.count)]
         return [
-            furnish(gmap, seed, doors=self.doors, rugs=self.rugs)
+            slow_route(furnish(gmap, seed, doors=self.doors, rugs=self.rugs), self.route_rug)
             for gmap, seed in zip(plain, seeds, strict=True)
         ]
 
@@ -189,6 +196,12 @@ class AgentConfig(Section):
     )
     reward_learning_rate: float = Field(1e-3, gt=0)
     reward_gradient_steps: int = Field(4, ge=0)
+    edge_gradient_steps: int = Field(
+        8,
+        ge=1,
+        description="edge-model regression steps per critic step (a world observed with "
+        "agent.value_iteration: algos.deep.policies.EdgeModel)",
+    )
 
 
 class UserConfig(Section):
@@ -301,7 +314,7 @@ def style_of(gmap: GridMap) -> str:
     ``rooms`` for :func:`envs.maps.generate_map`, else ``listed`` (a file or bundled map)."""
     from envs.map_styles import STYLES
 
-    made = re.fullmatch(r"([a-z_]+)-\d+x\d+-s\d+", gmap.name)
+    made = re.fullmatch(r"([a-z_]+)-\d+x\d+-s\d+(?:-world(?:-rug\d+)?)?", gmap.name)
     if made is None:
         return "listed"
     prefix = made.group(1)

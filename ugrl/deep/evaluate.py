@@ -25,7 +25,20 @@ from ugrl.deep.callbacks import CurveCallback
 from ugrl.deep.config import DeepRunConfig, held_out_maps, load_deep_config, style_of, train_maps_of
 from ugrl.deep.generalisation import one_command_generalisation
 from ugrl.deep.report import checkpoint_report, plot_learning_curves, render_report
-from ugrl.deep.rollouts import Curve, GreedyStats, evaluate_deep_agent, nanmean, train_tabular
+from ugrl.deep.rollouts import (
+    Curve,
+    GreedyStats,
+    StartOutcome,
+    capped_ratio,
+    deep_outcomes,
+    evaluate_deep_agent,
+    nanmean,
+    plan_crosses,
+    plan_ratios,
+    summarise,
+    train_tabular,
+    train_tabular_world,
+)
 from ugrl.evaluation.backends import run_parallel
 from ugrl.experiments.common import write_json, write_text
 
@@ -76,25 +89,43 @@ def _mean_stats(stats: list[GreedyStats]) -> GreedyStats:
     )
 
 
+def ratio_limit(env: DeepNavEnv, threshold: float) -> float | None:
+    """The duration ratio a curve must also reach on ``env``'s maps: ``1 / threshold`` (95%
+    of the true optimum) where some map has a world, else none (success alone)."""
+    return 1.0 / threshold if any(w is not None for w in env.worlds) else None
+
+
 def _method_row(
-    curve: Curve, final: GreedyStats, threshold: float, clamp_rate: float | None, wall: float
+    curve: Curve,
+    final: GreedyStats,
+    threshold: float,
+    clamp_rate: float | None,
+    wall: float,
+    limit: float | None = None,
 ) -> dict[str, Any]:
     return {
         "success": final.success,
         "duration_ratio": final.ratio,
         "value_kept": final.value_mean,
         "value_kept_worst": final.value_min,
-        "samples_to_threshold": curve.samples_to(threshold),
-        "wall_to_threshold": curve.wall_to(threshold),
+        "samples_to_threshold": curve.samples_to(threshold, limit),
+        "wall_to_threshold": curve.wall_to(threshold, limit),
         "clamp_rate": clamp_rate,
         "wall_s": round(wall, 2),
     }
 
 
-def adapt_deep(agent: SMDPDQN, run: DeepRunConfig, gmap: GridMap, horizon: float) -> Curve:
+def adapt_deep(
+    agent: SMDPDQN,
+    run: DeepRunConfig,
+    gmap: GridMap,
+    horizon: float,
+    ratio_limit: float | None = None,
+) -> Curve:
     """Fine-tune a copy of ``agent`` on one new map (no user) until its greedy policy reaches
-    ``evaluate.success_threshold`` from every start or ``evaluate.adapt_budget`` samples pass;
-    exploration stays at its final rate (the agent is not starting over)."""
+    ``evaluate.success_threshold`` from every start (and a duration ratio at most
+    ``ratio_limit``) or ``evaluate.adapt_budget`` samples pass; exploration stays at its
+    final rate (the agent is not starting over)."""
     e = run.evaluate
     env = make_vec_env(run, [gmap])
     tuned = make_agent(run, env, horizon=horizon)
@@ -105,18 +136,28 @@ def adapt_deep(agent: SMDPDQN, run: DeepRunConfig, gmap: GridMap, horizon: float
     tuned.learning_starts = min(run.agent.batch_size, e.adapt_budget)
     curve = Curve()
     eval_env = make_env(run, [gmap], random_start=False)
-    callback = CurveCallback(eval_env, e.adapt_every, curve, stop_at=e.success_threshold)
+    callback = CurveCallback(
+        eval_env, e.adapt_every, curve, stop_at=e.success_threshold, stop_ratio=ratio_limit
+    )
     tuned.learn(e.adapt_budget, callback=callback)
     final = evaluate_deep_agent(tuned, eval_env)
     curve.add(tuned.num_timesteps, final.success, final.ratio, callback.train_seconds())
     return curve
 
 
-def _map_rows(stats: GreedyStats, maps: list[GridMap]) -> list[dict[str, Any]]:
-    return [
-        {**row._asdict(), "style": style_of(gmap)}
-        for row, gmap in zip(stats.per_map, maps, strict=True)
-    ]
+def _map_rows(stats: GreedyStats, env: DeepNavEnv) -> list[dict[str, Any]]:
+    """Per-map rows: the greedy policy's, the map's style, and on a map with a world its
+    ``plan_ratio`` (the floor plan's planner alone, over the same starts) and how many of
+    its starts have a plan's route that crosses slow floor or a door (``crossing_starts``)."""
+    rows = []
+    for index, (row, data) in enumerate(zip(stats.per_map, env.maps, strict=True)):
+        extra: dict[str, Any] = {"style": style_of(data.gmap), "world": False}
+        if env.worlds[index] is not None:
+            extra["world"] = True
+            extra["plan_ratio"] = float(np.mean(plan_ratios(env, index)))
+            extra["crossing_starts"] = int(plan_crosses(env, index).sum())
+        rows.append({**row._asdict(), **extra})
+    return rows
 
 
 def style_rows(per_map: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
@@ -132,26 +173,76 @@ def style_rows(per_map: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         acc["successes"] += row["successes"]
         acc["loops"] += row["loops"]
         acc["_ratio"] += row["duration_ratio"] * row["starts"]
+        acc["_plan"] = acc.get("_plan", 0.0) + row.get("plan_ratio", 1.0) * row["starts"]
     for acc in styles.values():
         acc["success"] = acc["successes"] / acc["starts"] if acc["starts"] else float("nan")
         acc["duration_ratio"] = acc.pop("_ratio") / acc["starts"] if acc["starts"] else float("nan")
+        acc["plan_ratio"] = acc.pop("_plan") / acc["starts"] if acc["starts"] else float("nan")
     return styles
+
+
+WORLD_KINDS = ("crosses", "crosses_forced", "clear")
+"""Starts of maps with a world: the floor plan's route from there crosses slow floor or a
+door and is worse than the world's optimum (``plan_ratio`` above :data:`PLAN_WORSE`: the
+plan alone is wrong); crosses them but is still the best route (no way round); crosses
+neither."""
+PLAN_WORSE = 1.001
+
+
+def world_rows(env: DeepNavEnv, outcomes: list[list[StartOutcome]]) -> dict[str, dict[str, Any]]:
+    """The starts of the maps with a world, by kind (:data:`WORLD_KINDS`): per kind the
+    maps and starts, success, loops, the greedy policy's capped duration ratio and the
+    plan's (``plan_ratio``)."""
+    kinds: dict[str, list[tuple[StartOutcome, float]]] = {k: [] for k in WORLD_KINDS}
+    maps: dict[str, set[int]] = {k: set() for k in WORLD_KINDS}
+    for index, per_start in enumerate(outcomes):
+        if env.worlds[index] is None:
+            continue
+        crosses, plans = plan_crosses(env, index), plan_ratios(env, index)
+        for outcome, cross, plan in zip(per_start, crosses, plans, strict=True):
+            kind = "clear" if not cross else "crosses" if plan > PLAN_WORSE else "crosses_forced"
+            kinds[kind].append((outcome, float(plan)))
+            maps[kind].add(index)
+    rows = {}
+    for kind, pairs in kinds.items():
+        if not pairs:
+            continue
+        done = [o for o, _ in pairs]
+        rows[kind] = {
+            "maps": len(maps[kind]),
+            "starts": len(done),
+            "successes": sum(o.success for o in done),
+            "loops": sum(o.looped for o in done),
+            "success": float(np.mean([o.success for o in done])),
+            "duration_ratio": capped_ratio(done),
+            "plan_ratio": float(np.mean([p for _, p in pairs])),
+        }
+    return rows
+
+
+PER_ROWS = ("per_map", "per_style", "per_world")
+"""The row blocks of :func:`zero_shot`, beside its totals."""
 
 
 def zero_shot(agent: SMDPDQN, env: DeepNavEnv) -> dict[str, Any]:
     """Zero-shot block of ``metrics.json``: totals, then per-map and per-style rows."""
-    stats = evaluate_deep_agent(agent, env)
-    per_map = _map_rows(stats, [d.gmap for d in env.maps])
+    outcomes = deep_outcomes(agent, env)
+    stats = summarise(outcomes, [d.gmap.name for d in env.maps], agent.gamma)
+    per_map = _map_rows(stats, env)
+    starts = sum(r["starts"] for r in per_map)
+    plan = sum(r.get("plan_ratio", 1.0) * r["starts"] for r in per_map) / starts
     return {
         "success": stats.success,
         "loops": stats.loops,
         "duration_ratio": stats.ratio_capped,
+        "plan_ratio": plan,
         "duration_ratio_successful": stats.ratio,
         "value_kept": stats.value_mean,
         "value_kept_worst": stats.value_min,
         "starts": sum(r["starts"] for r in per_map),
         "per_map": per_map,
         "per_style": style_rows(per_map),
+        "per_world": world_rows(env, outcomes),
     }
 
 
@@ -175,7 +266,9 @@ def run_seed(config: DeepRunConfig, seed: int) -> dict[str, Any]:
     deep_wall = time.perf_counter() - started
     started = time.perf_counter()
     tab = [
-        train_tabular(
+        train_tabular_world(run, m, per_map, seed, tab_every)
+        if m.has_world and make_user(run.user, seed) is None
+        else train_tabular(
             run, m, per_map, seed, tab_every, make_user(run.user, seed + 1000 * i), bounds
         )
         for i, m in enumerate(train_maps)
@@ -186,13 +279,21 @@ def run_seed(config: DeepRunConfig, seed: int) -> dict[str, Any]:
     tab_clamp = sum(r.clamped for r in rewards) / uses if uses else 0.0
     tab_curve = _merge([c for c, _, _ in tab])
     curves: dict[str, Any] = {"deep": vars(deep_curve), "tabular": vars(tab_curve)}
+    limit = ratio_limit(seen_env, threshold)
     record: dict[str, Any] = {
         "seed": seed,
         "commands": {"deep": agent.commands.n_commands},
         "seen": {
-            "deep": _method_row(deep_curve, deep_final, threshold, agent.clamp_rate, deep_wall),
+            "deep": _method_row(
+                deep_curve, deep_final, threshold, agent.clamp_rate, deep_wall, limit
+            ),
             "tabular": _method_row(
-                tab_curve, _mean_stats([f for _, f, _ in tab]), threshold, tab_clamp, tab_wall
+                tab_curve,
+                _mean_stats([f for _, f, _ in tab]),
+                threshold,
+                tab_clamp,
+                tab_wall,
+                limit,
             ),
         },
     }
@@ -220,21 +321,12 @@ def held_out_block(
     e = run.evaluate
     zero = zero_shot(agent, held_env)
     started = time.perf_counter()
-    tabular = [
-        train_tabular(run, d.gmap, e.adapt_budget, run.seed, e.adapt_every) for d in held_env.maps
-    ]
+    tabular = adaptation(agent, run, held_env, zero["per_map"], horizon)
     tab_wall = (time.perf_counter() - started) / len(held_env.maps)
     held_curve = _merge([c for c, _, _ in tabular], total=False)
     curves["held_tabular"] = vars(held_curve)
-    for row, data, (curve, _, _) in zip(zero["per_map"], held_env.maps, tabular, strict=True):
-        row["tabular_samples_to_threshold"] = curve.samples_to(e.success_threshold)
-        row["deep_samples_to_threshold"] = (
-            0
-            if row["success"] >= e.success_threshold
-            else adapt_deep(agent, run, data.gmap, horizon).samples_to(e.success_threshold)
-        )
     deep_row = {
-        **{k: v for k, v in zero.items() if k not in ("per_map", "per_style")},
+        **{k: v for k, v in zero.items() if k not in PER_ROWS},
         "samples_to_threshold": _median_reached(
             [r["deep_samples_to_threshold"] for r in zero["per_map"]]
         ),
@@ -248,10 +340,46 @@ def held_out_block(
             e.success_threshold,
             None,
             tab_wall,
+            ratio_limit(held_env, e.success_threshold),
         ),
         "per_map": zero["per_map"],
         "per_style": zero["per_style"],
+        "per_world": zero["per_world"],
     }
+
+
+def adaptation(
+    agent: SMDPDQN,
+    run: DeepRunConfig,
+    env: DeepNavEnv,
+    per_map: list[dict[str, Any]],
+    horizon: float,
+) -> list[tuple[Curve, GreedyStats, Any]]:
+    """Samples to the threshold per map of ``env`` into its row of ``per_map``
+    (``tabular_samples_to_threshold``, ``deep_samples_to_threshold``): the tabular learner
+    from scratch and the deep agent fine-tuned (0 where zero-shot already reaches it). On a
+    map with a world the threshold is also 95% of the true optimum (a duration ratio at
+    most ``1 / success_threshold``) and the tabular learner observes the doors it has seen
+    (:func:`ugrl.deep.rollouts.train_tabular_world`). Returns the tabular runs."""
+    e = run.evaluate
+    tabular = []
+    for index, (row, data) in enumerate(zip(per_map, env.maps, strict=True)):
+        world = env.worlds[index] is not None
+        limit = ratio_limit(env, e.success_threshold) if world else None
+        train = train_tabular_world if world else train_tabular
+        tabular.append(train(run, data.gmap, e.adapt_budget, run.seed, e.adapt_every))
+        row["tabular_samples_to_threshold"] = tabular[-1][0].samples_to(e.success_threshold, limit)
+        reached = row["success"] >= e.success_threshold and (
+            limit is None or row["duration_ratio"] <= limit
+        )
+        row["deep_samples_to_threshold"] = (
+            0
+            if reached
+            else adapt_deep(agent, run, data.gmap, horizon, limit).samples_to(
+                e.success_threshold, limit
+            )
+        )
+    return tabular
 
 
 def _median_reached(values: list[int | None]) -> float | None:
@@ -284,7 +412,7 @@ def leave_one_style_out(run: DeepRunConfig) -> dict[str, dict[str, Any]]:
         test_maps = held_out_maps(sub, train_maps)
         agent, _, _ = train_deep(sub, train_maps, make_env(sub, train_maps[:1], random_start=False))
         block = zero_shot(agent, make_env(sub, test_maps, random_start=False))
-        rows[style] = {k: v for k, v in block.items() if k not in ("per_map", "per_style")}
+        rows[style] = {k: v for k, v in block.items() if k not in PER_ROWS}
     return rows
 
 
@@ -323,6 +451,7 @@ def evaluate_deep(config: DeepRunConfig, out: Path) -> dict[str, Any]:
         "guarantee": guarantee,
         "train_maps": [m.name for m in train_maps],
         "held_out_maps": [m.name for m in held_maps],
+        "world": any(m.has_world for m in train_maps + held_maps),
         "runs": runs,
         "curves": {k: [vars(c) for c in v] for k, v in curves.items()},
         "wall_s": round(time.perf_counter() - started_all, 1),
@@ -332,9 +461,13 @@ def evaluate_deep(config: DeepRunConfig, out: Path) -> dict[str, Any]:
     return metrics
 
 
-def evaluate_checkpoint(run_folder: Path, map_files: list[Path], out: Path) -> dict[str, Any]:
+def evaluate_checkpoint(
+    run_folder: Path, map_files: list[Path], out: Path, adapt: bool = False
+) -> dict[str, Any]:
     """Zero-shot evaluation of a trained run on the given map files: no sample, no
-    optimiser step. Writes ``metrics.json`` (``zero_shot``, ``per_map``) and ``report.md``."""
+    optimiser step. Writes ``metrics.json`` (``zero_shot``, ``per_map``) and ``report.md``.
+    With ``adapt``, also samples to the threshold per map (:func:`adaptation`, the run's
+    ``evaluate.adapt_budget``): the checkpoint fine-tuned, the tabular learner from scratch."""
     from ugrl.deep.checkpoint import load_checkpoint
 
     if not map_files:
@@ -347,12 +480,16 @@ def evaluate_checkpoint(run_folder: Path, map_files: list[Path], out: Path) -> d
     block = zero_shot(agent, env)
     per_map = block.pop("per_map")
     per_style = block.pop("per_style")
+    per_world = block.pop("per_world")
+    if adapt:
+        adaptation(agent, config, env, per_map, horizon_of(config, env))
     metrics = {
         "checkpoint": str(run_folder),
         "num_timesteps": agent.num_timesteps,
         "zero_shot": block,
         "per_map": per_map,
         "per_style": per_style,
+        "per_world": per_world,
     }
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "metrics.json", metrics)

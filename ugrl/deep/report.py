@@ -83,7 +83,14 @@ def render_report(config: DeepRunConfig, metrics: dict[str, Any]) -> str:
         "and, from scratch, on every held-out map. Success: the greedy policy from every "
         "non-goal via point that can reach the goal; duration ratio: its duration over the "
         "exact shortest (value iteration), successful starts only. Threshold "
-        f"{thr:.0%}; wall time is training time (greedy evaluations excluded). User in the "
+        f"{thr:.0%}"
+        + (
+            " (on maps with slow floor or doors: also a duration ratio at most 1 / threshold "
+            "against the true expected optimum, every start over every draw of the doors)"
+            if metrics.get("world")
+            else ""
+        )
+        + "; wall time is training time (greedy evaluations excluded). User in the "
         f"loop while training on the training maps: `{config.user.kind}`"
         + (f" (p = {config.user.probability})" if config.user.kind == "random" else "")
         + f". Guarantee `1 - lam/kappa` = {g_text} (lam = {config.user_reward.lam}, "
@@ -201,21 +208,43 @@ def render_report(config: DeepRunConfig, metrics: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _style_table(per_style: list[dict[str, dict[str, Any]]]) -> list[str]:
-    """One row per style, cells over seeds: success, loops (summed), capped duration ratio."""
+def _style_table(per_style: list[dict[str, dict[str, Any]]], title: str = "style") -> list[str]:
+    """One row per style, cells over seeds: success, loops (summed), capped duration ratio,
+    and the floor plan's planner alone (``plan_ratio``: 1 where the maps have no world)."""
     lines = [
-        "| style | maps | starts | success | loops (all seeds) | duration / shortest (failures "
-        "at the cap) |",
-        "|---|---|---|---|---|---|",
+        f"| {title} | maps | starts | success | loops (all seeds) | duration / shortest (failures "
+        "at the cap) | plan alone |",
+        "|---|---|---|---|---|---|---|",
     ]
     for style in sorted({s for block in per_style for s in block}):
         rows = [block[style] for block in per_style if style in block]
         lines.append(
             f"| {style} | {rows[0]['maps']} | {rows[0]['starts']} "
             f"| {_cell([r['success'] for r in rows], 3)} | {sum(r['loops'] for r in rows)} "
-            f"| {_cell([r['duration_ratio'] for r in rows], 3)} |"
+            f"| {_cell([r['duration_ratio'] for r in rows], 3)} "
+            f"| {rows[0].get('plan_ratio', 1.0):.3f} |"
         )
     return lines
+
+
+def world_table(per_world: list[dict[str, dict[str, Any]]]) -> list[str]:
+    """The maps with a world by kind (the plan's route crosses slow floor or a door, or
+    not), when there are some."""
+    if not any(per_world):
+        return []
+    return [
+        "",
+        "Starts of the maps with slow floor or doors, by whether the floor plan's route "
+        "from there crosses them and is then worse than the optimum (crosses), crosses them "
+        "with no better way round (crosses_forced), or crosses neither (clear); duration / "
+        "shortest against the true expected optimum:",
+        "",
+        *_style_table(per_world, "starts"),
+    ]
+
+
+def _plan(row: dict[str, Any]) -> str:
+    return f"{row['plan_ratio']:.3f}" if "plan_ratio" in row else "-"
 
 
 def held_out_style_sections(runs: list[dict[str, Any]], thr: float, budget: int) -> list[str]:
@@ -223,6 +252,7 @@ def held_out_style_sections(runs: list[dict[str, Any]], thr: float, budget: int)
     held = [r["held_out"] for r in runs if "held_out" in r]
     lines = ["### Zero-shot by style", ""]
     lines += _style_table([h["per_style"] for h in held])
+    lines += world_table([h.get("per_world", {}) for h in held])
     lines += [
         "",
         f"### Adaptation: samples to {thr:.0%} per new map",
@@ -254,14 +284,14 @@ def held_out_style_sections(runs: list[dict[str, Any]], thr: float, budget: int)
         "",
         "### Zero-shot per held-out map (first seed)",
         "",
-        "| map | style | starts | success | loops | duration / shortest | deep samples to "
-        "threshold | tabular samples to threshold |",
-        "|---|---|---|---|---|---|---|---|",
+        "| map | style | starts | success | loops | duration / shortest | plan alone | deep "
+        "samples to threshold | tabular samples to threshold |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in held[0]["per_map"]:
         lines.append(
             f"| {row['map']} | {row['style']} | {row['starts']} | {row['success']:.2f} "
-            f"| {row['loops']} | {row['duration_ratio']:.3f} "
+            f"| {row['loops']} | {row['duration_ratio']:.3f} | {_plan(row)} "
             f"| {_reach(row['deep_samples_to_threshold'])} "
             f"| {_reach(row['tabular_samples_to_threshold'])} |"
         )
@@ -302,19 +332,29 @@ def checkpoint_report(metrics: dict[str, Any]) -> str:
         f"Trained for {metrics['num_timesteps']} samples; evaluated without any sample or "
         f"optimiser step from every start of {len(metrics['per_map'])} map(s) that can reach the "
         f"goal: success {z['success']:.3f} of {z['starts']} starts, loops {z['loops']}, "
-        f"duration / shortest {z['duration_ratio']:.3f} (failed starts at the cap).",
+        f"duration / shortest {z['duration_ratio']:.3f} (failed starts at the cap), the floor "
+        f"plan's planner alone {z['plan_ratio']:.3f}.",
         "",
     ]
     lines += _style_table([metrics["per_style"]])
+    lines += world_table([metrics.get("per_world", {})])
+    adapted = "deep_samples_to_threshold" in metrics["per_map"][0]
     lines += [
         "",
-        "| map | style | starts | success | loops | duration / shortest |",
-        "|---|---|---|---|---|---|",
+        "| map | style | starts | success | loops | duration / shortest | plan alone |"
+        + (" deep samples to threshold | tabular samples to threshold |" if adapted else ""),
+        "|---|---|---|---|---|---|---|" + ("---|---|" if adapted else ""),
     ]
     for row in metrics["per_map"]:
         lines.append(
             f"| {row['map']} | {row['style']} | {row['starts']} | {row['success']:.2f} "
-            f"| {row['loops']} | {row['duration_ratio']:.3f} |"
+            f"| {row['loops']} | {row['duration_ratio']:.3f} | {_plan(row)} |"
+            + (
+                f" {_reach(row['deep_samples_to_threshold'])} "
+                f"| {_reach(row['tabular_samples_to_threshold'])} |"
+                if adapted
+                else ""
+            )
         )
     lines.append("")
     return "\n".join(lines)

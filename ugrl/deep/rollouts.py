@@ -14,11 +14,12 @@ from algos.deep.smdp_dqn import SMDPDQN
 from algos.guided import run_episode
 from algos.tabular import SMDPQLearner
 from algos.user_reward import TabularUserReward
+from algos.world_learning import learn_in_world
 from envs.deep_nav import DeepNavEnv
 from envs.maps import GridMap
 from envs.navigation import ViaPointNavEnv
 from envs.rendering import render_rgb
-from envs.smdp_values import shortest_durations
+from envs.smdp_values import greedy_rollout, shortest_durations, task_q_values
 from envs.users import NoUser, User
 from ugrl.deep.config import DeepRunConfig
 
@@ -113,15 +114,24 @@ class Curve:
         self.ratio.append(float(ratio))
         self.wall.append(float(wall))
 
-    def first_at(self, threshold: float) -> int | None:
-        return next((i for i, s in enumerate(self.success) if s >= threshold), None)
+    def first_at(self, threshold: float, ratio_limit: float | None = None) -> int | None:
+        """First evaluation with success at least ``threshold`` (and, with ``ratio_limit``,
+        a duration ratio at most that: on a map with a world, within 95% of the optimum)."""
+        return next(
+            (
+                i
+                for i, (s, r) in enumerate(zip(self.success, self.ratio, strict=True))
+                if s >= threshold and (ratio_limit is None or r <= ratio_limit)
+            ),
+            None,
+        )
 
-    def samples_to(self, threshold: float) -> int | None:
-        i = self.first_at(threshold)
+    def samples_to(self, threshold: float, ratio_limit: float | None = None) -> int | None:
+        i = self.first_at(threshold, ratio_limit)
         return None if i is None else self.samples[i]
 
-    def wall_to(self, threshold: float) -> float | None:
-        i = self.first_at(threshold)
+    def wall_to(self, threshold: float, ratio_limit: float | None = None) -> float | None:
+        i = self.first_at(threshold, ratio_limit)
         return None if i is None else self.wall[i]
 
 
@@ -138,24 +148,42 @@ def greedy_route(
     index: int,
     start: int,
     actions: np.ndarray | None = None,
+    doors_shut: np.ndarray | None = None,
 ) -> tuple[list[tuple[int, int]], dict[str, Any]]:
     """``(state, model option)`` pairs of the greedy (``Q_C``) route from ``start`` on map
     ``index`` of ``env`` (refused options left out), and the episode's final ``info``;
-    ``actions``: :func:`greedy_actions` of that map, if already computed."""
+    ``actions``: :func:`greedy_actions` of that map, if already computed.
+
+    On a map with a world the episode's doors are ``doors_shut`` (``None``: drawn), the
+    observation changes with what the robot has seen, so each choice is made from the
+    observation at hand, and a loop is a return to a via point with nothing new seen (a
+    turn back at a shut door is not one: the robot then knows the door)."""
     model = env.maps[index].model
-    table = greedy_actions(agent, env, index) if actions is None else actions
-    env.reset(options={"map": index, "start": model.state_names[start]})
+    world = env.worlds[index]
+    table = None
+    if world is None:
+        table = greedy_actions(agent, env, index) if actions is None else actions
+    options: dict[str, Any] = {"map": index, "start": model.state_names[start]}
+    if doors_shut is not None:
+        options["doors_shut"] = doors_shut
+    obs, _ = env.reset(options=options)
     steps: list[tuple[int, int]] = []
+    seen = [(env.state, env.doors_known.tobytes())]
     done, info = False, dict[str, Any]()
     while not done:
         state = env.state
-        action = int(table[state])
+        if table is None:
+            action = int(np.asarray(agent.predict(obs, deterministic=True)[0]).reshape(-1)[0])
+        else:
+            action = int(table[state])
         option = env.to_model_action(action)
-        _, _, term, trunc, info = env.step(action)
+        obs, _, term, trunc, info = env.step(action)
         if option is not None and not info["refused"]:
             steps.append((state, option))
+            seen.append((env.state, env.doors_known.tobytes()))
         done = term or trunc
-    info["looped"] = has_revisit(start, steps)
+    looped = has_revisit(start, steps) if world is None else len(set(seen)) < len(seen)
+    info["looped"] = looped
     return steps, info
 
 
@@ -166,11 +194,77 @@ def has_revisit(start: int, steps: list[tuple[int, int]]) -> bool:
     return len(set(states)) < len(states)
 
 
+def evaluated_starts(env: DeepNavEnv, index: int) -> tuple[list[int], np.ndarray]:
+    """The starts an evaluation of map ``index`` goes through (every non-goal via point
+    from which the goal can be reached: in the world, whatever the doors) and the exact
+    optimal (expected) duration from every via point."""
+    data, world = env.maps[index], env.worlds[index]
+    shortest = data.shortest if world is None else world.exact.durations(env.gamma)
+    starts = [
+        s for s in range(data.model.n_states) if s != data.model.goal and np.isfinite(shortest[s])
+    ]
+    return starts, shortest
+
+
+def world_outcome(agent: SMDPDQN, env: DeepNavEnv, index: int, start: int) -> StartOutcome:
+    """The greedy policy from ``start`` on a map with a world, exactly: one episode per
+    draw of the doors (:meth:`envs.world.World.draws`), weighted by its probability. A
+    success only if every draw succeeds; a loop if any loops; the expected duration (a
+    failed draw at its capped duration) against the expected optimum."""
+    world = env.worlds[index]
+    assert world is not None
+    success, looped, duration = True, False, 0.0
+    for chance, shut in world.draws():
+        _, info = greedy_route(agent, env, index, start, doors_shut=shut)
+        success = success and bool(info["is_success"])
+        looped = looped or bool(info["looped"])
+        duration += chance * float(info["episode_duration"])
+    return StartOutcome(success, looped, duration, float(info["shortest_duration"]))
+
+
+def plan_ratios(env: DeepNavEnv, index: int) -> np.ndarray:
+    """Per evaluated start (:func:`evaluated_starts`) of map ``index``: the floor plan's
+    planner executed in the world (:meth:`envs.world.WorldModel.plan_durations`), its
+    expected duration over the optimum (1 on a map without a world: the plan is the truth)."""
+    starts, shortest = evaluated_starts(env, index)
+    world = env.worlds[index]
+    if world is None:
+        return np.ones(len(starts))
+    planned = world.exact.plan_durations(env.gamma)
+    return np.array([planned[s] / shortest[s] for s in starts])
+
+
+def plan_crosses(env: DeepNavEnv, index: int) -> np.ndarray:
+    """Per evaluated start of map ``index``: whether the floor plan's task-optimal route
+    from it (doors open) crosses slow floor or a door, where the plan alone is wrong."""
+    starts, _ = evaluated_starts(env, index)
+    world = env.worlds[index]
+    if world is None:
+        return np.zeros(len(starts), dtype=bool)
+    model = world.model
+    q = task_q_values(model, env.gamma)
+    out = []
+    for start in starts:
+        rollout = greedy_rollout(model, q, start, env.gamma)
+        out.append(
+            any(
+                world.slow_fraction[s, a] > 0 or world.meets[s, a].any()
+                for s, a in zip(rollout.states[:-1], rollout.actions, strict=True)
+            )
+        )
+    return np.array(out, dtype=bool)
+
+
 def deep_outcomes(agent: SMDPDQN, env: DeepNavEnv) -> list[list[StartOutcome]]:
-    """The greedy outcome from every non-goal start that can reach the goal, per map."""
+    """The greedy outcome from every non-goal start that can reach the goal, per map (on a
+    map with a world, over every draw of its doors: :func:`world_outcome`)."""
     result = []
     for index, data in enumerate(env.maps):
         per_map = []
+        if env.worlds[index] is not None:
+            starts, _ = evaluated_starts(env, index)
+            result.append([world_outcome(agent, env, index, s) for s in starts])
+            continue
         actions = greedy_actions(agent, env, index)
         for start in range(data.model.n_states):
             if start == data.model.goal or not np.isfinite(data.shortest[start]):
@@ -290,6 +384,61 @@ def train_tabular(
     final = evaluate_tabular(learner, env, gamma, shortest)
     curve.add(samples, final.success, final.ratio, wall)
     return curve, final, reward
+
+
+def train_tabular_world(
+    config: DeepRunConfig, gmap: GridMap, budget: int, seed: int, every: int
+) -> tuple[Curve, GreedyStats, None]:
+    """The tabular baseline from scratch on a map with a world
+    (:func:`algos.world_learning.learn_in_world`: it observes the via point and the doors it
+    has seen, alpha :data:`WORLD_ALPHA`), valued exactly from the map's start every
+    ``every`` options: the curve's success is 1 where its greedy policy always arrives, its
+    ratio the expected duration over the optimum."""
+    e = config.env
+    env = ViaPointNavEnv(
+        gmap,
+        e.clearance,
+        e.option_range,
+        e.speed,
+        e.goal_reward,
+        e.max_options,
+        random_start=True,
+        **e.world_kwargs(),
+    )
+    started = time.perf_counter()
+    points = learn_in_world(
+        env,
+        know_doors=True,
+        budget=budget,
+        every=every,
+        gamma=config.agent.gamma,
+        alpha=WORLD_ALPHA,
+        epsilon=config.evaluate.tabular_epsilon,
+        seed=seed,
+    )
+    wall = time.perf_counter() - started
+    curve = Curve()
+    for point in points:
+        arrives = float(np.isfinite(point.duration_ratio))
+        curve.add(point.samples, arrives, point.duration_ratio, wall * point.samples / budget)
+    last = points[-1]
+    arrives = bool(np.isfinite(last.duration_ratio))
+    row = MapRow(gmap.name, 1, int(arrives), 0, float(arrives), last.duration_ratio)
+    stats = GreedyStats(
+        float(arrives),
+        last.duration_ratio if arrives else float("nan"),
+        last.value_fraction,
+        last.value_fraction,
+        0,
+        last.duration_ratio,
+        (row,),
+    )
+    return curve, stats, None
+
+
+WORLD_ALPHA = 0.2
+"""The tabular learner's step size in a world (its outcomes are stochastic: a door's state
+is drawn per episode), as ``scripts/world_tabular.py`` uses."""
 
 
 def nanmean(values: list[float]) -> float:
