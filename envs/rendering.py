@@ -56,11 +56,21 @@ def render_rgb(
     return image
 
 
+CELL_SYMBOLS = "#:~+"
+"""The map file's characters of walls, zone, slow floor and doors (free cells are ``.``)."""
+
+
+def cell_rows(gmap: GridMap) -> list[str]:
+    """The map's cells as text rows of :data:`CELL_SYMBOLS` and ``.``, without via points:
+    what the text view and the live page draw."""
+    symbols = np.select([gmap.walls, gmap.zones, gmap.slow, gmap.doors], list(CELL_SYMBOLS), ".")
+    return ["".join(row) for row in symbols]
+
+
 def render_ansi(gmap: GridMap, robot: Sequence[float] | None = None) -> str:
     """Text view: ``#`` walls, ``.`` free, ``:`` zone, ``~`` slow floor, ``+`` doors, ``o`` via
     points, ``G`` goal, ``R`` robot."""
-    symbols = np.select([gmap.walls, gmap.zones, gmap.slow, gmap.doors], list("#:~+"), ".")
-    rows = [list(row) for row in symbols]
+    rows = [list(row) for row in cell_rows(gmap)]
     for name, (r, c) in gmap.via_points.items():
         rows[r][c] = "G" if name == gmap.goal else "o"
     if robot is not None:

@@ -19,7 +19,7 @@ from envs.command_log import read_command_log
 from envs.user_commands import ActionCommand, CommandError, Discourage, Joystick, Subgoal
 from tests.conftest import config_path
 from ugrl.cli import build_parser, main
-from ugrl.config import ConfigError, RunConfig
+from ugrl.config import ConfigError, MapConfig, RunConfig
 from ugrl.config_checks import load_config
 from ugrl.live.replay import replay_session
 from ugrl.live.retrieval import RetrievalSession
@@ -412,3 +412,15 @@ def test_a_frame_of_17_mb_gets_an_error_event(small_config: RunConfig, tmp_path:
             assert ws.recv(timeout=30)
     finally:
         server.stop()
+
+
+def test_the_page_is_sent_the_world_cells_of_the_map(
+    small_config: RunConfig, tmp_path: Path
+) -> None:
+    world_map = MapConfig(path=Path("envs/maps/handmade_world/offices_door.txt"))
+    session = LiveSession(small_config.model_copy(update={"map": world_map}), tmp_path, pace=0)
+    rows = session.map_event()["walls"]
+    gmap = session.setup.env.gmap
+    assert [[ch == "~" for ch in row] for row in rows] == gmap.slow.tolist()
+    assert [[ch == "+" for ch in row] for row in rows] == gmap.doors.tolist()
+    assert [[ch == "#" for ch in row] for row in rows] == gmap.walls.tolist()

@@ -44,6 +44,7 @@ from algos.tabular import SMDPQLearner
 from algos.transition import Transition
 from algos.user_reward import TabularUserReward
 from envs.command_log import CommandRecord
+from envs.rendering import cell_rows
 from envs.retrieval import RetrievalEnv
 from envs.retrieval_task import CARRY, PHASES, TaskModel
 from envs.scene import world_to_cell
@@ -225,7 +226,7 @@ class RetrievalSession(LiveSession):
         return {
             "type": "map",
             "name": gmap.name,
-            "walls": ["".join("#" if w else "." for w in row) for row in gmap.walls],
+            "walls": cell_rows(gmap),
             "via_points": {name: list(cell) for name, cell in gmap.via_points.items()},
             "start": gmap.start,
             "goal": gmap.goal,

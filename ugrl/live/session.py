@@ -29,6 +29,7 @@ from algos.guided import run_episode
 from algos.protocols import GuidedLearner
 from envs.command_log import CommandLog, CommandRecord
 from envs.navigation import ViaPointNavEnv
+from envs.rendering import cell_rows
 from envs.user_commands import (
     Command,
     CommandError,
@@ -273,11 +274,10 @@ class LiveSession:
 
     def map_event(self) -> Event:
         gmap = self.setup.env.gmap
-        walls = ["".join("#" if w else "." for w in row) for row in gmap.walls]
         return {
             "type": "map",
             "name": gmap.name,
-            "walls": walls,
+            "walls": cell_rows(gmap),  # walls, zone, slow floor and doors, as in the map file
             "via_points": {name: list(cell) for name, cell in gmap.via_points.items()},
             "start": gmap.start,
             "goal": gmap.goal,

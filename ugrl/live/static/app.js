@@ -261,6 +261,9 @@
     return path[path.length - 1];
   }
 
+  // the map file's cells, coloured as envs/rendering.py draws them: wall, zone, slow floor, door
+  const CELL_COLOURS = { "#": "#282828", ":": "#fad78c", "~": "#c8e1be", "+": "#965f2d" };
+
   function draw(now) {
     requestAnimationFrame(draw);
     pollGamepad();
@@ -268,9 +271,14 @@
     const c = view.cell, walls = view.map.walls;
     ctx.fillStyle = "#f5f5f0";
     ctx.fillRect(0, 0, mapCanvas.width, mapCanvas.height);
-    ctx.fillStyle = "#282828";
     for (let r = 0; r < walls.length; r++) {
-      for (let k = 0; k < walls[r].length; k++) if (walls[r][k] === "#") ctx.fillRect(k * c, r * c, c, c);
+      for (let k = 0; k < walls[r].length; k++) {
+        const colour = CELL_COLOURS[walls[r][k]];
+        if (colour) {
+          ctx.fillStyle = colour;
+          ctx.fillRect(k * c, r * c, c, c);
+        }
+      }
     }
     view.trail.forEach((path, i) =>
       polyline(path, i === view.trail.length - 1 ? "#ff8c00" : "#e0b070", Math.max(2, c / 4)));
