@@ -348,6 +348,14 @@ class HarmonicPlanner:
             self._succ_cache[t] = cached
         return cached
 
+    def forget(self, target: Sequence[int] | np.ndarray) -> None:
+        """Drop the cached potential and successors of ``target`` (16 bytes a cell: 16 MB a
+        target on a 1000x1000 map), once no more paths to it are wanted; the factors and
+        the log-space state stay."""
+        t = _as_cell(target)
+        self._log_cache.pop(t, None)
+        self._succ_cache.pop(t, None)
+
     def reach_mask(self, target: Sequence[int] | np.ndarray) -> np.ndarray:
         """``bool`` grid of the cells whose ascent reaches ``target``."""
         t = self._check_target(target)

@@ -297,8 +297,9 @@ def _build(
                 f"{gmap.where(f'via {name}')}: via point {name!r} at {cell} is within "
                 f"env.clearance = {clearance} cells of a wall (map {gmap.name!r})"
             )
+    harmonic = HarmonicController(supervisor)
     controllers: dict[str, HarmonicController | LineController] = {
-        "harmonic": HarmonicController(supervisor),
+        "harmonic": harmonic,
         "line": LineController(supervisor),
     }
     names = gmap.via_names
@@ -306,19 +307,19 @@ def _build(
     mask = np.zeros((n, 2 * n), dtype=bool)
     next_state = np.full((n, 2 * n), -1, dtype=np.int64)
     duration = np.zeros((n, 2 * n))
-    paths: dict[tuple[int, int], np.ndarray] = {}
     goal = gmap.index_of(gmap.goal)
     cells = np.array([gmap.via_points[name] for name in names], dtype=np.float64)
     gap = cells[:, None, :] - cells[None, :, :]
     # Every path from s to t is at least |t - s| long: no controller is asked for a target
     # farther than the range (the slack keeps every option whose path length rounds to it).
     near = np.hypot(gap[..., 0], gap[..., 1]) <= option_range + _RANGE_SLACK
-    for s, source in enumerate(names):
-        if s == goal:
-            continue
+    # Target by target, so the harmonic potential of one target is kept only while the
+    # paths to it are planned (each costs 16 bytes a cell: 4 GB for 256 targets at 1000x1000)
+    found: dict[tuple[int, int], np.ndarray] = {}
+    for t, target in enumerate(names):
         for p, primitive in enumerate(PRIMITIVES):
-            for t, target in enumerate(names):
-                if t == s or not near[s, t]:
+            for s, source in enumerate(names):
+                if s == goal or t == s or not near[s, t]:
                     continue
                 path = controllers[primitive].plan(gmap.via_points[source], gmap.via_points[target])
                 if path is None:
@@ -330,7 +331,9 @@ def _build(
                 mask[s, a] = True
                 next_state[s, a] = t
                 duration[s, a] = length / speed
-                paths[(s, a)] = path
+                found[(s, a)] = path
+        harmonic.planner.forget(gmap.via_points[target])
+    paths = dict(sorted(found.items()))  # in (state, option) order, as the tables
     return OptionModel(
         state_names=names,
         mask=mask,
