@@ -454,3 +454,35 @@ def generate_building(
         f"building style {style!r} found no {rows}x{cols} floor (seed {seed}) with "
         f"{budget} via points whose goal every via point reaches"
     )
+
+
+def building_maps(
+    styles: tuple[str, ...] | list[str],
+    count_per_style: int,
+    size_range: tuple[int, int],
+    via_range: tuple[int, int],
+    first_seed: int,
+) -> list[GridMap]:
+    """``count_per_style`` floors of each style, seeds ``first_seed, first_seed + 1, ...``;
+    rows, cols and via points drawn from the seed and the style within ``size_range`` and
+    ``via_range`` (inclusive). Same arguments, same floors (the config-facing form)."""
+    lo, hi = (int(v) for v in size_range)
+    vlo, vhi = (int(v) for v in via_range)
+    if not MIN_SIDE <= lo <= hi <= MAX_SIDE:
+        raise ValueError(f"size_range {size_range!r} must lie within [{MIN_SIDE}, {MAX_SIDE}]")
+    if not MIN_VIA <= vlo <= vhi <= MAX_VIA:
+        raise ValueError(f"via_range {via_range!r} must lie within [{MIN_VIA}, {MAX_VIA}]")
+    unknown = [s for s in styles if s not in _LAYOUTS]
+    if unknown:
+        raise ValueError(
+            f"unknown building style(s) {unknown}; known: {', '.join(BUILDING_STYLES)}"
+        )
+    out: list[GridMap] = []
+    for style in styles:
+        for k in range(count_per_style):
+            seed = first_seed + k
+            rng = np.random.default_rng([seed & 0xFFFFFFFF, zlib.crc32(style.encode()), 999])
+            rows, cols = (int(v) for v in rng.integers(lo, hi + 1, 2))
+            n_via = int(rng.integers(vlo, vhi + 1))
+            out.append(generate_building(style, rows, cols, seed, n_via=n_via))
+    return out

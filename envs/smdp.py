@@ -248,14 +248,19 @@ def build_option_model(
     option_range: float = 30.0,
     speed: float = 1.0,
     goal_reward: float = 1.0,
+    *,
+    cached: bool = True,
 ) -> OptionModel:
     """Plan every (via point, primitive, target) option of ``gmap`` through the supervisor.
 
     An option is applicable when its controller finds a path that the safety supervisor
     accepts and that is at most ``option_range`` cells long (**choice**: controllers act
     within a limited range, so tasks need sequences of via points, as in the paper).
-    Cached on the map's content and the parameters: repeated envs on one map share one model.
+    Cached on the map's content and the parameters: repeated envs on one map share one model;
+    ``cached=False`` plans it again, outside the cache (what a benchmark times).
     """
+    if not cached:
+        return _build(gmap, clearance, option_range, speed, goal_reward)
     key = (_fingerprint(gmap), clearance, option_range, speed, goal_reward)
     if key not in _MODEL_CACHE:
         if len(_MODEL_CACHE) >= _MODEL_CACHE_SIZE:

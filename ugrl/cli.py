@@ -338,6 +338,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--fast", action="store_true", help="small sizes for CI")
     _add_force(bench)
     bench.add_argument("--skip", default="", help="comma list of harmonic,deep,detector to skip")
+    bench.add_argument(
+        "--scale",
+        action="store_true",
+        help="the scale table instead: building floors of 16..256 via points and sides "
+        "50..1000, tabular and deep side by side (with --fast: the quick sizes)",
+    )
     bench.set_defaults(run=_lazy("ugrl.evaluation.commands:benchmark_command"))
 
     train = sub.add_parser("train", help="train the deep options agent from a YAML config")

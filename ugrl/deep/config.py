@@ -142,6 +142,39 @@ def _styled_maps(
     return tuple(styled_maps([style], count, size_range, first_seed, max_via))
 
 
+class BuildingMapsConfig(Section):
+    """``count`` building floors of each style of ``styles`` (``envs.buildings``): floor ``i``
+    of a style has seed ``first_seed + i``, and rows, columns and via points drawn from that
+    seed within ``size_range`` and ``via_range``."""
+
+    styles: list[str] = Field(min_length=1, description="envs.buildings.BUILDING_STYLES")
+    count: int = Field(2, ge=1, le=100, description="floors per style")
+    size_range: tuple[int, int] = Field((150, 300), description="[smallest, largest] side")
+    via_range: tuple[int, int] = Field((50, 64), description="[fewest, most] via points")
+    first_seed: int = Field(0, ge=0)
+
+    @model_validator(mode="after")
+    def _known(self) -> BuildingMapsConfig:
+        from envs.buildings import BUILDING_STYLES, MAX_SIDE, MAX_VIA, MIN_SIDE, MIN_VIA
+
+        unknown = [s for s in self.styles if s not in BUILDING_STYLES]
+        if unknown:
+            raise ValueError(f"unknown building style(s) {unknown}; known: {BUILDING_STYLES}")
+        (lo, hi), (vlo, vhi) = self.size_range, self.via_range
+        if not MIN_SIDE <= lo <= hi <= MAX_SIDE:
+            raise ValueError(f"size_range needs {MIN_SIDE} <= smallest <= largest <= {MAX_SIDE}")
+        if not MIN_VIA <= vlo <= vhi <= MAX_VIA:
+            raise ValueError(f"via_range needs {MIN_VIA} <= fewest <= most <= {MAX_VIA}")
+        return self
+
+    def maps(self) -> list[GridMap]:
+        from envs.buildings import building_maps
+
+        return building_maps(
+            self.styles, self.count, self.size_range, self.via_range, self.first_seed
+        )
+
+
 class DeepMapsConfig(Section):
     train: list[MapConfig] = Field(default_factory=list, description="maps the agent trains on")
     train_generated: GeneratedMapsConfig | None = Field(
@@ -150,6 +183,9 @@ class DeepMapsConfig(Section):
     train_styled: StyledMapsConfig | None = Field(
         None, description="more training maps, of the named styles (after train_generated)"
     )
+    train_building: BuildingMapsConfig | None = Field(
+        None, description="more training maps, building floors (after train_styled)"
+    )
     held_out: list[MapConfig] = Field(default_factory=list, description="maps for evaluation only")
     held_out_generated: GeneratedMapsConfig | None = Field(
         None, description="more held-out maps, generated (after those of held_out)"
@@ -157,10 +193,14 @@ class DeepMapsConfig(Section):
     held_out_styled: StyledMapsConfig | None = Field(
         None, description="more held-out maps, of the named styles (after held_out_generated)"
     )
+    held_out_building: BuildingMapsConfig | None = Field(
+        None, description="more held-out maps, building floors (after held_out_styled)"
+    )
 
     @model_validator(mode="after")
     def _some_training_map(self) -> DeepMapsConfig:
-        if not self.train and self.train_generated is None and self.train_styled is None:
+        sources = (self.train_generated, self.train_styled, self.train_building)
+        if not self.train and all(source is None for source in sources):
             raise ValueError("maps needs train or train_generated (at least one training map)")
         return self
 
@@ -300,12 +340,15 @@ def with_overrides(config: DeepRunConfig, overrides: dict[str, dict[str, Any]]) 
 
 
 def train_maps_of(config: DeepRunConfig) -> list[GridMap]:
-    """``maps.train``, then the ``maps.train_generated`` and ``maps.train_styled`` maps."""
+    """``maps.train``, then the ``train_generated``, ``train_styled`` and ``train_building``
+    maps."""
     maps = [resolve_map(m) for m in config.maps.train]
     if config.maps.train_generated is not None:
         maps += config.maps.train_generated.maps()
     if config.maps.train_styled is not None:
         maps += config.maps.train_styled.maps(config.env.max_via)
+    if config.maps.train_building is not None:
+        maps += config.maps.train_building.maps()
     return maps
 
 
@@ -328,14 +371,16 @@ def _map_key(gmap: GridMap) -> tuple[bytes, tuple[Any, ...], str]:
 
 
 def held_out_maps(config: DeepRunConfig, train: list[GridMap] | None = None) -> list[GridMap]:
-    """``maps.held_out``, then the ``held_out_generated`` and ``held_out_styled`` maps; a
-    held-out map that is also a training map (same name, or same walls, via points and
-    goal) is an error. ``train``: the training maps, if already built."""
+    """``maps.held_out``, then the ``held_out_generated``, ``held_out_styled`` and
+    ``held_out_building`` maps; a held-out map that is also a training map (same name, or
+    same walls, via points and goal) is an error. ``train``: the training maps, if already built."""
     maps = [resolve_map(m) for m in config.maps.held_out]
     if config.maps.held_out_generated is not None:
         maps += config.maps.held_out_generated.maps()
     if config.maps.held_out_styled is not None:
         maps += config.maps.held_out_styled.maps(config.env.max_via)
+    if config.maps.held_out_building is not None:
+        maps += config.maps.held_out_building.maps()
     check_disjoint(maps, train_maps_of(config) if train is None else train)
     return maps
 

@@ -61,6 +61,14 @@ def evaluate_command(args: argparse.Namespace) -> int:
 
 def benchmark_command(args: argparse.Namespace) -> int:
     skip = [name for name in args.skip.split(",") if name]
+    if getattr(args, "scale", False):
+        import dataclasses
+
+        from ugrl.benchmark_scale import FULL, QUICK, format_scale, run_scale_benchmark
+
+        settings = dataclasses.replace(QUICK if args.fast else FULL, deep="deep" not in skip)
+        print(format_scale(run_scale_benchmark(Path(args.out), settings)))
+        return 0
     results = run_benchmark(Path(args.out), fast=args.fast, skip=skip)
     print(format_benchmark(results))
     return 0
