@@ -86,6 +86,7 @@ report: demo
 	$(BIN)/ugrl evaluate-deep --checkpoint runs/deep_generalise/seed0 --maps envs/maps/handmade/*.txt --out results/deep_checkpoint --force
 	$(BIN)/python scripts/bench_deep.py configs/deep_generalise.yaml --out results/bench/deep.json
 	$(BIN)/ugrl benchmark --out results/bench --force
+	$(BIN)/ugrl benchmark --scale --out results/bench_scale --force
 
 clean:
 	rm -rf $(VENV) results build dist .pytest_cache .mypy_cache .ruff_cache .hypothesis
