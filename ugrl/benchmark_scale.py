@@ -350,6 +350,8 @@ COLUMNS: dict[str, Callable[[dict[str, Any]], Any]] = {
     "training peak RSS bytes": lambda r: r["deep"].get("train_rss_bytes"),
 }
 """The measured columns, each fitted for growth over both sweeps."""
+DEEP = tuple(list(COLUMNS)[-5:])
+"""The deep stack's columns (``not yet`` where it cannot take the floor)."""
 
 
 def _number(value: Any) -> float:
@@ -415,41 +417,51 @@ def _shown(value: Any, name: str) -> str:
     return f"{value:,.0f}"
 
 
-def format_scale(results: dict[str, Any]) -> str:
-    """The rows (one per floor) and the fitted exponents as markdown tables."""
-    rows = results["rows"]
-    head = ["floor", "via", "side", "options", "route options", "log10 V(start)"]
-    lines = [
-        "| " + " | ".join(head + list(COLUMNS)) + " |",
-        "|" + "---|" * (len(head) + len(COLUMNS)),
-    ]
-    for r in rows:
+def _table(
+    rows: list[dict[str, Any]], head: dict[str, Callable[[dict[str, Any]], str]]
+) -> list[str]:
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(cell(r) for cell in head.values()) + " |" for r in rows]
+    return lines
+
+
+def _deep_cell(name: str) -> Callable[[dict[str, Any]], str]:
+    def cell(r: dict[str, Any]) -> str:
         deep = r["deep"]
-        cells = [
-            f"`{r['map']}`",
-            str(r["via"]),
-            str(r["side"]),
-            f"{r['options']:,}",
-            str(r["route_options"]),
-            f"{r['log10_value_start']:.1f}",
-        ]
-        for name, get in COLUMNS.items():
-            value = get(r)
-            if (
-                name.startswith(("deep", "observation", "replay", "training"))
-                and deep["status"] != "ok"
-            ):
-                value = (
-                    deep["reason"] if deep["status"] == "not yet" else f"skipped ({deep['reason']})"
-                )
-            cells.append(_shown(value, name))
-        lines.append("| " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "| growth exponent of | over via points | over options | over side |",
-        "|---|---|---|---|",
-    ]
-    for name, fit in results["fits"].items():
+        if deep["status"] == "not yet":
+            return str(deep["reason"])
+        if deep["status"] != "ok":
+            return f"skipped ({deep['reason']})"
+        return _shown(COLUMNS[name](r), name)
+
+    return cell
+
+
+def format_scale(results: dict[str, Any]) -> str:
+    """Two tables (tabular, deep; one row per floor) and the fitted exponents, markdown."""
+    floor: dict[str, Callable[[dict[str, Any]], str]] = {
+        "floor": lambda r: f"`{r['map']}`",
+        "via": lambda r: str(r["via"]),
+        "side": lambda r: str(r["side"]),
+        "options": lambda r: f"{r['options']:,}",
+    }
+    tabular = {
+        **floor,
+        "route options": lambda r: str(r["route_options"]),
+        "log10 V(start)": lambda r: f"{r['log10_value_start']:.1f}",
+        **{
+            name: (lambda r, n=name: _shown(COLUMNS[n](r), n))
+            for name in COLUMNS
+            if name not in DEEP
+        },
+    }
+    deep = {**floor, **{name: _deep_cell(name) for name in DEEP}}
+    rows = results["rows"]
+    lines = [*_table(rows, tabular), "", *_table(rows, deep), ""]
+    lines += ["| growth exponent of | over via points | over options | over side |"]
+    lines += ["|---|---|---|---|"]
+    for name in COLUMNS:
+        fit = results["fits"][name]
         shown = ["-" if math.isnan(fit[k]) else f"{fit[k]:.2f}" for k in ("via", "options", "side")]
         lines.append(f"| {name} | " + " | ".join(shown) + " |")
     return "\n".join(lines)
