@@ -152,6 +152,9 @@ def test_the_scale_benchmark_runs_at_a_tiny_size(tmp_path: Path) -> None:
     for row in rows:
         assert row["via"] <= row["via_target"] and row["build_s"] > 0
         assert row["planning"]["reached"] and row["one_step"]["reached"]
+        assert (
+            row["low_gamma_exact"] and row["log10_value_start_low_gamma"] < row["log10_value_start"]
+        )
         assert row["deep"]["status"] == "skipped"
     assert set(results["fits"]["option model build s"]) == {"via", "options", "side"}
     text = (tmp_path / "scale.md").read_text()

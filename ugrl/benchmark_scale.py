@@ -50,6 +50,8 @@ from ugrl.package_data import CONFIG_DIR
 
 GAMMA = 0.99
 """Discount of the tabular columns (the deep ones use the config's ``agent.gamma``)."""
+LOW_GAMMA = 0.9
+"""A second discount for the exact values, at which building routes are worth far below 1e-12."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +68,7 @@ class ScaleSettings:
     """More ``(via points, side)`` floors (the building-scale corner)."""
     style: str = "corridor_rooms"
     seed: int = 0
-    tabular_budget: int = 200_000
+    tabular_budget: int = 1_000_000
     """Samples (options executed) a tabular learner gets to reach the optimal route."""
     planning: int = 30
     """Planned backups per option of the planning learner (``configs/eval_peers.yaml``)."""
@@ -170,7 +172,17 @@ def tabular_columns(gmap: GridMap, settings: ScaleSettings) -> dict[str, Any]:
     task, values_s = _timed(lambda: scaled_task(model, GAMMA))
     route = greedy_rollout(model, task.q, model.start, GAMMA)
     log10 = task.log_scale[task.reaching] / math.log(10)
+    # the goal-only value of a deterministic route is gamma ** duration: at a smaller gamma
+    # the same routes are worth far below 1e-12, and the per-state scales must still say so
+    low = scaled_task(model, LOW_GAMMA)
+    low_route = greedy_rollout(model, low.q, model.start, LOW_GAMMA)
+    expected = low_route.duration * math.log(LOW_GAMMA)
     return {
+        "log10_value_start_low_gamma": float(low.log_scale[model.start] / math.log(10)),
+        "low_gamma_exact": bool(
+            low_route.reached_goal
+            and abs(low.log_scale[model.start] - expected) <= 1e-9 * abs(expected)
+        ),
         "options": int(model.mask.sum()),
         "build_s": build_s,
         "values_s": values_s,
@@ -449,6 +461,10 @@ def format_scale(results: dict[str, Any]) -> str:
         **floor,
         "route options": lambda r: str(r["route_options"]),
         "log10 V(start)": lambda r: f"{r['log10_value_start']:.1f}",
+        f"log10 V(start), gamma {LOW_GAMMA}": lambda r: (
+            f"{r['log10_value_start_low_gamma']:.1f}"
+            + (" (= gamma^T)" if r["low_gamma_exact"] else " (NOT gamma^T)")
+        ),
         **{
             name: (lambda r, n=name: _shown(COLUMNS[n](r), n))
             for name in COLUMNS
@@ -473,8 +489,19 @@ def _train_rss_child(config_file: str) -> None:
     from ugrl.deep.training import train
 
     train(load_deep_config(config_file), source=config_file)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: kilobytes
-    print(json.dumps({"max_rss_bytes": peak}), flush=True)
+    print(json.dumps({"max_rss_bytes": peak_rss_bytes()}), flush=True)
+
+
+def peak_rss_bytes() -> int:
+    """This process's peak RSS: ``VmHWM`` of ``/proc/self/status`` where there is one (the
+    high-water mark of this program alone: ``ru_maxrss`` also counts the parent's RSS at the
+    fork before ``exec``), else ``ru_maxrss`` (kilobytes on Linux)."""
+    status = Path("/proc/self/status")
+    if status.is_file():
+        for line in status.read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
 if __name__ == "__main__":
