@@ -437,6 +437,10 @@ def _table(
     return lines
 
 
+def _cell(name: str) -> Callable[[dict[str, Any]], str]:
+    return lambda r: _shown(COLUMNS[name](r), name)
+
+
 def _deep_cell(name: str) -> Callable[[dict[str, Any]], str]:
     def cell(r: dict[str, Any]) -> str:
         deep = r["deep"]
@@ -457,7 +461,7 @@ def format_scale(results: dict[str, Any]) -> str:
         "side": lambda r: str(r["side"]),
         "options": lambda r: f"{r['options']:,}",
     }
-    tabular = {
+    tabular: dict[str, Callable[[dict[str, Any]], str]] = {
         **floor,
         "route options": lambda r: str(r["route_options"]),
         "log10 V(start)": lambda r: f"{r['log10_value_start']:.1f}",
@@ -465,11 +469,7 @@ def format_scale(results: dict[str, Any]) -> str:
             f"{r['log10_value_start_low_gamma']:.1f}"
             + (" (= gamma^T)" if r["low_gamma_exact"] else " (NOT gamma^T)")
         ),
-        **{
-            name: (lambda r, n=name: _shown(COLUMNS[n](r), n))
-            for name in COLUMNS
-            if name not in DEEP
-        },
+        **{name: _cell(name) for name in COLUMNS if name not in DEEP},
     }
     deep = {**floor, **{name: _deep_cell(name) for name in DEEP}}
     rows = results["rows"]
