@@ -7,10 +7,9 @@
 # held-out floor. `ugrl benchmark --scale` measures the deep columns on this config, with
 # env.max_via set to each floor's via points.
 #
-# Needs: env.max_via 256 is the number of via-point slots of every observation; with the
-# dense K x K option graph of envs/deep_nav.py (obs["graph"] is max_via x 4 max_via bytes) an
-# observation is ~280 kB and the replay buffer ~2.8 GB at 256, so the full run waits for the
-# sparse option graph (docs/deep.md). The schema accepts this file as it is.
+# env.option_graph: sparse observes the options as an edge list (env.max_edges rows, default
+# min(2 K (K - 1), 64 K)): the dense K x K graph would make an observation 0.28 MB and the
+# replay buffer 2.8 GB at 256 via points (docs/results/scale.md).
 seed: 0
 maps:
   train: []
@@ -41,7 +40,7 @@ env:
   random_start: true      # exploring starts
   max_via: 256            # slots of the option space: up to 256 via points a floor
   grid_size: 16
-  option_graph: true      # observe the option graph (obs["graph"])
+  option_graph: sparse    # observe the options that exist as an edge list (obs["edges"])
 agent:
   gamma: 0.99             # per time unit; an option is discounted by gamma ** duration
   learning_rate: 0.0005

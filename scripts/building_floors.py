@@ -14,11 +14,11 @@ import argparse
 import time
 from pathlib import Path
 
-from algos.value_iteration import greedy_rollout, task_q_values
 from envs.buildings import BUILDING_STYLES, generate_building
 from envs.maps import bfs_distances
 from envs.rendering import render_rgb
 from envs.smdp import build_option_model
+from envs.smdp_values import greedy_rollout, task_q_values
 from ugrl.experiments.common import write_png
 
 GAMMA = 0.99

@@ -277,10 +277,10 @@ DRAWINGS = (care_home, hospital_ward, office_floor, school, clinic_ring)
 
 def check(gmap: GridMap) -> tuple[str, bool]:
     """The ``docs/maps.md`` row of a floor and whether every via point reaches the goal."""
-    from algos.value_iteration import greedy_rollout, task_q_values
     from envs.map_styles import goal_reachers
     from envs.maps import bfs_distances
     from envs.smdp import build_option_model
+    from envs.smdp_values import greedy_rollout, task_q_values
 
     model = build_option_model(gmap, clearance=1.0, option_range=30.0, speed=1.0)
     reach = goal_reachers(model)

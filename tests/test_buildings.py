@@ -72,7 +72,7 @@ def _format(gmap: GridMap) -> str:
 
 
 def test_the_via_budget_is_kept_and_the_route_is_longer_than_one_option() -> None:
-    from algos.value_iteration import greedy_rollout, task_q_values
+    from envs.smdp_values import greedy_rollout, task_q_values
 
     floor = _fresh("corridor_rooms", 150, 0, n_via=80)
     assert 72 <= len(floor.via_points) <= 80

@@ -6,7 +6,7 @@ A flat has 10-20 via points; a care home, a ward or an office floor has hundreds
 count, and measures on each, side by side:
 
 * **tabular**: the option model's build (harmonic controller included; planned afresh, not
-  read from the cache), the exact task values (:func:`algos.value_iteration.scaled_task`;
+  read from the cache), the exact task values (:func:`envs.smdp_values.scaled_task`;
   route values far below 1e-12 are exact in per-state units), and SMDP Q-learning
   (:class:`algos.tabular.SMDPQLearner`, with and without prioritised sweeping) until its
   greedy route from ``start`` is task-optimal: samples and seconds;
@@ -133,8 +133,8 @@ def learn_to_optimal(
     ``start`` is task-optimal; ``reached`` false when ``budget`` samples do not do it."""
     from algos.guided import run_episode
     from algos.tabular import SMDPQLearner
-    from algos.value_iteration import greedy_rollout, shortest_durations
     from envs.navigation import ViaPointNavEnv
+    from envs.smdp_values import greedy_rollout, shortest_durations
     from envs.users import NoUser
 
     best = float(shortest_durations(model, GAMMA)[model.start])
@@ -159,14 +159,14 @@ def learn_to_optimal(
 
 
 def _task_q(model: OptionModel) -> np.ndarray:
-    from algos.value_iteration import scaled_task
+    from envs.smdp_values import scaled_task
 
     return scaled_task(model, GAMMA).q
 
 
 def tabular_columns(gmap: GridMap, settings: ScaleSettings) -> dict[str, Any]:
     """Option-model build, exact values and tabular learning on one floor."""
-    from algos.value_iteration import greedy_rollout, scaled_task
+    from envs.smdp_values import greedy_rollout, scaled_task
 
     model, build_s = _timed(lambda: build_option_model(gmap, cached=False))
     task, values_s = _timed(lambda: scaled_task(model, GAMMA))

@@ -288,12 +288,19 @@ def evaluate_deep_agent(agent: SMDPDQN, env: DeepNavEnv) -> GreedyStats:
     return summarise(deep_outcomes(agent, env), names, agent.gamma)
 
 
+IMAGE_SIDE = 1024
+"""Longest side, in pixels, of a policy-path image (above it a cell gets one pixel)."""
+
+
 def policy_path_image(
     agent: SMDPDQN, env: DeepNavEnv, index: int = 0, scale: int = 8
 ) -> np.ndarray:
     """HWC uint8 image of map ``index`` with the greedy route from its start (the options'
-    paths joined), drawn by :func:`envs.rendering.render_rgb`."""
+    paths joined), drawn by :func:`envs.rendering.render_rgb`; ``scale`` pixels a cell, fewer
+    on a map wider than :data:`IMAGE_SIDE` / ``scale`` cells (a 1000x1000 floor at 8 would be
+    a 192 MB image, several GB once TensorBoard has encoded it)."""
     data = env.maps[index]
+    scale = max(1, min(scale, IMAGE_SIDE // max(data.gmap.shape)))
     model = data.model
     steps, _ = greedy_route(agent, env, index, model.start)
     paths = [model.paths[key] for key in steps if key in model.paths]
