@@ -10,7 +10,8 @@ episodes: 100           # per run; the first command_episodes start at the map's
 command_episodes: 20    # deep runs: these, then learner.deep.episode_scale of the other 80
 workers: 2              # processes; results do not depend on it
 backend: local
-methods: [ours, unbounded, advise, tamer, deep_ours, deep_unbounded, deep_tamer, deep_advise, deep_coach]
+methods: [ours, unbounded, advise, tamer, hg_dagger, iwr, deep_ours, deep_unbounded, deep_tamer, deep_advise,
+  deep_coach, deep_hg_dagger, deep_iwr]
 users: [none, helpful, noisy, sparse, adversarial, random, conflicting, loop]
 maps:
   - {label: cave, map: {path: envs/maps/handmade/cave.txt}}
@@ -64,3 +65,7 @@ peers:
   deep_coach_gradient_steps: 4
   deep_coach_batch_size: 32
   deep_coach_entropy: 0.01
+  iwr_share: 0.5
+  deep_imitation_temperature: 0.02
+  deep_imitation_learning_rate: 0.01
+  deep_imitation_gradient_steps: 8
