@@ -270,15 +270,8 @@ def deep_columns(
     agent = build.make_agent(single, build.make_vec_env(single, [gmap]))
     replay_bytes = _array_bytes(agent.replay_buffer)
     row: dict[str, Any] = {"obs_bytes": obs_bytes, "replay_bytes": replay_bytes}
-    for obs in observations[:5]:  # untimed: the first calls pay for lazy set-up
-        agent.predict(obs, deterministic=True)
-    times = []
-    for k in range(settings.decisions):
-        obs = observations[k % len(observations)]
-        started = time.perf_counter()
-        agent.predict(obs, deterministic=True)
-        times.append(time.perf_counter() - started)
-    row["decision_ms"] = float(np.median(times) * 1e3)
+    scale = importlib.import_module("ugrl.deep.scale")
+    row["decision_ms"] = scale.median_decision_ms(agent, observations, settings.decisions)
     if replay_bytes > settings.replay_limit:
         reason = f"not yet: replay buffer of {replay_bytes / 1e9:.1f} GB at buffer_size"
         return {**row, "samples_per_s": reason, "train_rss_bytes": reason}

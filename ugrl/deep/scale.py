@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import torch as th
 
+from algos.deep.smdp_dqn import SMDPDQN
 from envs.deep_nav import OptionGraph, observation_bytes
 from envs.maps import GridMap
 from ugrl.deep.build import make_agent, make_env, make_vec_env
@@ -89,6 +91,22 @@ def replay_observation_bytes(
     return 2 * transitions * (sizes["total"] - shared + index) + maps * shared
 
 
+def median_decision_ms(
+    agent: SMDPDQN, observations: Sequence[dict[str, np.ndarray]], repeats: int
+) -> float:
+    """Median milliseconds of one greedy ``predict`` over ``observations`` (taken in turn),
+    after an untimed call on each of the first five (compiled code and caches warm)."""
+    for obs in observations[:5]:
+        agent.predict(obs, deterministic=True)
+    times = []
+    for k in range(repeats):
+        obs = observations[k % len(observations)]
+        started = time.perf_counter()
+        agent.predict(obs, deterministic=True)
+        times.append(time.perf_counter() - started)
+    return float(np.median(times) * 1e3)
+
+
 def decision_ms(config: DeepRunConfig, gmap: GridMap, repeats: int = 50) -> float:
     """Median milliseconds of one greedy decision (one observation, ``predict``) of an
     untrained agent of ``config`` on ``gmap``, one thread; the env's step is not in it."""
@@ -97,13 +115,7 @@ def decision_ms(config: DeepRunConfig, gmap: GridMap, repeats: int = 50) -> floa
     env = make_env(config, [gmap])
     agent = make_agent(config, make_vec_env(config, [gmap]))
     obs, _ = env.reset(seed=0)
-    agent.predict(obs, deterministic=True)  # compiled code and caches warm
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        agent.predict(obs, deterministic=True)
-        times.append(time.perf_counter() - started)
-    return float(np.median(times) * 1e3)
+    return median_decision_ms(agent, [obs], repeats)
 
 
 def learning_samples_per_s(
