@@ -31,7 +31,7 @@ from envs.retrieval_task import PICKUP_FAIL_P, SEARCH_FAIL_P, build_task_model
 from envs.smdp import OptionModel
 from envs.smdp_values import task_horizon, task_q_values, uncovered_states, weighted_horizon
 from ugrl.cli import CONFIG_DIR
-from ugrl.config import UserRewardConfig, resolve_map
+from ugrl.config import UserRewardConfig, map_from_config
 from ugrl.experiments.common import write_json
 from ugrl.smdp_guarantee import read_smdp
 
@@ -93,7 +93,7 @@ def retrieval_cost(config: str) -> dict[str, Any]:
     run = load_config(config)
     gamma = run.learner.gamma
     reward: UserRewardConfig = run.user_reward
-    gmap = resolve_map(run.map)
+    gmap = map_from_config(run.map)
     env = run.env
     spec = run.retrieval
     object_via = spec.object_via if spec is not None else "via-005"

@@ -179,9 +179,9 @@ def test_resume_replays_commands_logged_after_the_checkpoint(tmp_path: Path) -> 
 
 
 def _map(config: DeepRunConfig):  # type: ignore[no-untyped-def]
-    from ugrl.config import resolve_map
+    from ugrl.config import map_from_config
 
-    return resolve_map(config.maps.train[0])
+    return map_from_config(config.maps.train[0])
 
 
 def test_corrupt_checkpoint_fails_clearly(tmp_path: Path) -> None:

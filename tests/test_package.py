@@ -15,7 +15,7 @@ import pytest
 import ugrl
 from envs.maps import MapError, load_map
 from ugrl.cli import main
-from ugrl.config import MapConfig, resolve_map
+from ugrl.config import MapConfig, map_from_config
 from ugrl.package_data import CONFIG_DIR, package_dir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,11 +67,11 @@ def test_bundled_data_is_found_from_another_folder(
     assert (package_dir("ugrl.live", "static") / "index.html").is_file()
     # a config's relative map path (configs/deep_generalise.yaml) falls back to the package's
     relative = Path("envs/maps/handmade/cave.txt")
-    gmap = resolve_map(MapConfig(path=relative))
+    gmap = map_from_config(MapConfig(path=relative))
     assert gmap.source == str(package_dir("envs", "maps", "handmade", "cave.txt"))
     assert gmap.name == "cave" and gmap.via_points == load_map(gmap.source).via_points
     with pytest.raises(MapError, match=r"nowhere\.txt: cannot read map file"):
-        resolve_map(MapConfig(path=Path("envs/maps/handmade/nowhere.txt")))
+        map_from_config(MapConfig(path=Path("envs/maps/handmade/nowhere.txt")))
 
 
 def test_a_map_in_the_working_folder_comes_first(
@@ -81,7 +81,7 @@ def test_a_map_in_the_working_folder_comes_first(
     mine.parent.mkdir(parents=True)
     shutil.copy(package_dir("envs", "maps", "astro.txt"), mine)
     monkeypatch.chdir(tmp_path)
-    gmap = resolve_map(MapConfig(path=Path("envs/maps/handmade/cave.txt")))
+    gmap = map_from_config(MapConfig(path=Path("envs/maps/handmade/cave.txt")))
     assert gmap.source == "envs/maps/handmade/cave.txt"
     assert gmap.via_points == load_map(mine).via_points
 

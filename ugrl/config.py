@@ -66,7 +66,7 @@ class MapConfig(Section):
         return self
 
 
-def resolve_map(config: MapConfig) -> GridMap:
+def map_from_config(config: MapConfig) -> GridMap:
     """The map a ``map:`` section names: generated, read from a file (the working folder's, else
     the installed package's: :func:`ugrl.package_data.data_file`), or bundled."""
     if config.generate is not None:

@@ -19,7 +19,7 @@ from ugrl.config import (
     Seed,
     UserRewardConfig,
     load_yaml_model,
-    resolve_map,
+    map_from_config,
 )
 
 
@@ -342,7 +342,7 @@ def with_overrides(config: DeepRunConfig, overrides: dict[str, dict[str, Any]]) 
 def train_maps_of(config: DeepRunConfig) -> list[GridMap]:
     """``maps.train``, then the ``train_generated``, ``train_styled`` and ``train_building``
     maps."""
-    maps = [resolve_map(m) for m in config.maps.train]
+    maps = [map_from_config(m) for m in config.maps.train]
     if config.maps.train_generated is not None:
         maps += config.maps.train_generated.maps()
     if config.maps.train_styled is not None:
@@ -374,7 +374,7 @@ def held_out_maps(config: DeepRunConfig, train: list[GridMap] | None = None) -> 
     """``maps.held_out``, then the ``held_out_generated``, ``held_out_styled`` and
     ``held_out_building`` maps; a held-out map that is also a training map (same name, or
     same walls, via points and goal) is an error. ``train``: the training maps, if already built."""
-    maps = [resolve_map(m) for m in config.maps.held_out]
+    maps = [map_from_config(m) for m in config.maps.held_out]
     if config.maps.held_out_generated is not None:
         maps += config.maps.held_out_generated.maps()
     if config.maps.held_out_styled is not None:

@@ -32,7 +32,7 @@ from envs.smdp import OptionModel
 from envs.smdp_values import Rollout, greedy_rollout, task_q_values, uncovered_states
 from envs.user_commands import command_to_dict
 from envs.users import User
-from ugrl.config import MapConfig, RunConfig, resolve_map
+from ugrl.config import MapConfig, RunConfig, map_from_config
 
 
 @dataclass
@@ -99,7 +99,7 @@ def build_env(config: RunConfig) -> ViaPointNavEnv:
     """The navigation env of a run config (its ``map`` and ``env`` sections)."""
     env_cfg = config.env
     return ViaPointNavEnv(
-        resolve_map(config.map),
+        map_from_config(config.map),
         clearance=env_cfg.clearance,
         option_range=env_cfg.option_range,
         speed=env_cfg.speed,

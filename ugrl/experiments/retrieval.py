@@ -25,7 +25,7 @@ from algos.transition import Transition
 from envs.retrieval import RetrievalEnv
 from envs.retrieval_task import CARRY, PHASES, TaskModel
 from envs.scene import world_to_cell
-from ugrl.config import RetrievalExperiment, RunConfig, resolve_map
+from ugrl.config import RetrievalExperiment, RunConfig, map_from_config
 from ugrl.experiments.common import plot_map, save_figure, write_json
 
 
@@ -38,7 +38,7 @@ def make_env(config: RunConfig, physics: bool, seed_frames: bool = False) -> Ret
     """The retrieval env of a run config (map, env and ``retrieval`` sections)."""
     spec = _spec(config)
     return RetrievalEnv(
-        resolve_map(config.map),
+        map_from_config(config.map),
         object_via=spec.object_via,
         physics=physics,
         clearance=config.env.clearance,
