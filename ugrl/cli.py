@@ -402,6 +402,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--checkpoint", metavar="RUN_DIR", help="evaluate this trained run zero-shot (no training)"
     )
     deep.add_argument("--maps", nargs="+", metavar="FILE", help="map files for --checkpoint")
+    for flag, what in (("--max-via", "via-point slots"), ("--max-edges", "edge-list rows")):
+        deep.add_argument(
+            flag,
+            type=_bounded(int, 1, 10**6),
+            default=None,
+            help=f"{what} the --checkpoint run acts with (default: enough for --maps)",
+        )
     deep.add_argument(
         "--adapt",
         action="store_true",

@@ -503,12 +503,17 @@ def pinned_log(folder: Path) -> tuple[int, str]:
     return int(state["counters"]["command_log_records"]), str(state["pins"]["command_log_head"])
 
 
-def load_checkpoint(root: Path, env: VecEnv | None = None, resume: bool = False) -> SMDPDQN:
+def load_checkpoint(
+    root: Path, env: VecEnv | None = None, resume: bool = False, acting: bool = False
+) -> SMDPDQN:
     """Verify and load the newest complete checkpoint under ``root`` (a run folder, its
     ``checkpoint`` folder, or one checkpoint's folder). The agent is built from the config
     saved with it, on ``env`` (default: a new env of that config). With ``resume`` (``env``
     then holds the run's own maps) the envs' episodes in progress and the random streams are
-    restored too, so training goes on as if it had never stopped."""
+    restored too, so training goes on as if it had never stopped. With ``acting`` only the
+    weights and counters are loaded, into an agent with a one-transition replay buffer and no
+    reward data: enough to act greedily, and ``env`` may then have other caps (``max_via``,
+    ``max_edges``) than the run, since no weight's shape depends on them (``docs/deep.md``)."""
     from ugrl.deep.build import make_agent, make_vec_env
     from ugrl.deep.config import train_maps_of
 
@@ -524,11 +529,19 @@ def load_checkpoint(root: Path, env: VecEnv | None = None, resume: bool = False)
         match = _NAME.match(folder.name)
         _check_counters(counters, pins, int(match[2]) if match else None)
         params = _load_tensors(folder / "tensors.pt")
-        agent = make_agent(
-            config, env if env is not None else make_vec_env(config, train_maps_of(config))
-        )
+        if acting and resume:
+            raise ValueError("an acting agent (no replay buffer) cannot resume training")
+        if env is None:
+            env = make_vec_env(config, train_maps_of(config))
+        built = config
+        if acting:  # no transition is stored: the run's buffer would be allocated for nothing
+            built = config.model_copy(
+                update={"agent": config.agent.model_copy(update={"buffer_size": 1})}
+            )
+        agent = make_agent(built, env)
         agent.set_parameters(params, exact_match=True, device="cpu")
-        _restore_arrays(agent, folder, state)
+        if not acting:
+            _restore_arrays(agent, folder, state)
         for name, value in counters.items():
             kind = type(getattr(agent, name))
             if kind is int and not isinstance(value, int):

@@ -40,12 +40,16 @@ def evaluate_deep_command(args: argparse.Namespace) -> int:
             print("ugrl: error: give a CONFIG or --checkpoint, not both", file=sys.stderr)
             return 2
         maps = [Path(m) for m in args.maps or []]
-        evaluate_checkpoint(Path(args.checkpoint), maps, out, adapt=args.adapt)
+        evaluate_checkpoint(
+            Path(args.checkpoint), maps, out, args.adapt, args.max_via, args.max_edges
+        )
     else:
-        if args.maps or args.adapt:
-            flag = "--maps" if args.maps else "--adapt"
-            print(f"ugrl: error: {flag} needs --checkpoint", file=sys.stderr)
-            return 2
+        for flag in ("maps", "adapt", "max_via", "max_edges"):
+            if getattr(args, flag) not in (None, False):
+                print(
+                    f"ugrl: error: --{flag.replace('_', '-')} needs --checkpoint", file=sys.stderr
+                )
+                return 2
         config = load_deep_config(args.config or DEFAULT_CONFIG)
         if args.seeds:
             config = config.model_copy(

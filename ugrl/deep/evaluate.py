@@ -11,7 +11,7 @@ from stable_baselines3.common.utils import set_random_seed
 
 from algos.deep.guide import UserGuide
 from algos.deep.smdp_dqn import SMDPDQN
-from envs.deep_nav import DeepNavEnv
+from envs.deep_nav import DeepNavEnv, default_max_edges
 from envs.maps import GridMap, load_map
 from ugrl.deep.build import (
     horizon_of,
@@ -461,36 +461,86 @@ def evaluate_deep(config: DeepRunConfig, out: Path) -> dict[str, Any]:
     return metrics
 
 
-def evaluate_checkpoint(
-    run_folder: Path, map_files: list[Path], out: Path, adapt: bool = False
+def acting_config(
+    config: DeepRunConfig,
+    maps: list[GridMap],
+    max_via: int | None = None,
+    max_edges: int | None = None,
+) -> DeepRunConfig:
+    """``config`` with env caps that hold every map of ``maps``, for a trained run to act on
+    them: ``max_via`` and ``max_edges`` as given, else the run's own or, where a map has
+    more, that map's via points and options (edges of the sparse graph). A given cap below a
+    map's count is refused naming the map, its count and the cap."""
+    e = config.env
+    via = max_via if max_via is not None else max(e.max_via, *(len(m.via_points) for m in maps))
+
+    def with_caps(max_via: int, max_edges: int | None) -> DeepRunConfig:
+        env = e.model_copy(update={"max_via": max_via, "max_edges": max_edges})
+        return config.model_copy(update={"env": env})
+
+    if e.option_graph == "sparse" and max_edges is None:
+        trained = e.max_edges if e.max_edges is not None else default_max_edges(e.max_via)
+        # every option of a complete graph: no map is refused while its options are counted
+        complete = max(2 * via * (via - 1), 1)
+        counted = make_env(with_caps(via, complete), maps, random_start=False)
+        max_edges = max(trained, *(d.n_edges for d in counted.maps))
+    return with_caps(via, max_edges)
+
+
+def checkpoint_zero_shot(
+    run_folder: Path,
+    maps: list[GridMap],
+    adapt: bool = False,
+    max_via: int | None = None,
+    max_edges: int | None = None,
 ) -> dict[str, Any]:
-    """Zero-shot evaluation of a trained run on the given map files: no sample, no
-    optimiser step. Writes ``metrics.json`` (``zero_shot``, ``per_map``) and ``report.md``.
-    With ``adapt``, also samples to the threshold per map (:func:`adaptation`, the run's
+    """Zero-shot metrics of the trained run ``run_folder`` on ``maps``: no sample, no
+    optimiser step. The run's weights act through spaces sized for the maps
+    (:func:`acting_config`; ``max_via``, ``max_edges``: given caps), so maps with more via
+    points or options than it was trained with need no retraining. With ``adapt``, also
+    samples to the threshold per map (:func:`adaptation`, the run's
     ``evaluate.adapt_budget``): the checkpoint fine-tuned, the tabular learner from scratch."""
     from ugrl.deep.checkpoint import load_checkpoint
 
-    if not map_files:
-        raise ValueError("evaluate-deep --checkpoint needs at least one map (--maps FILE ...)")
     config = load_deep_config(run_folder / "config.yaml")
     set_torch_threads(config)
-    maps = [load_map(f) for f in map_files]
-    env = make_env(config, maps, random_start=False)
-    agent = load_checkpoint(run_folder / "checkpoint", make_vec_env(config, maps))
+    acting = acting_config(config, maps, max_via, max_edges)
+    env = make_env(acting, maps, random_start=False)
+    agent = load_checkpoint(run_folder / "checkpoint", make_vec_env(acting, maps), acting=True)
     block = zero_shot(agent, env)
     per_map = block.pop("per_map")
     per_style = block.pop("per_style")
     per_world = block.pop("per_world")
     if adapt:
-        adaptation(agent, config, env, per_map, horizon_of(config, env))
-    metrics = {
+        adaptation(agent, acting, env, per_map, horizon_of(acting, env))
+    return {
         "checkpoint": str(run_folder),
         "num_timesteps": agent.num_timesteps,
+        "caps": {
+            "trained": {"max_via": config.env.max_via, "max_edges": config.env.max_edges},
+            "acting": {"max_via": env.max_via, "max_edges": acting.env.max_edges},
+        },
         "zero_shot": block,
         "per_map": per_map,
         "per_style": per_style,
         "per_world": per_world,
     }
+
+
+def evaluate_checkpoint(
+    run_folder: Path,
+    map_files: list[Path],
+    out: Path,
+    adapt: bool = False,
+    max_via: int | None = None,
+    max_edges: int | None = None,
+) -> dict[str, Any]:
+    """:func:`checkpoint_zero_shot` on the given map files; writes ``metrics.json``
+    (``zero_shot``, ``per_map``, ``per_style``, ``per_world``, the caps) and ``report.md``."""
+    if not map_files:
+        raise ValueError("evaluate-deep --checkpoint needs at least one map (--maps FILE ...)")
+    maps = [load_map(f) for f in map_files]
+    metrics = checkpoint_zero_shot(run_folder, maps, adapt, max_via, max_edges)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "metrics.json", metrics)
     write_text(out / "report.md", checkpoint_report(metrics))

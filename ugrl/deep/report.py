@@ -336,6 +336,15 @@ def checkpoint_report(metrics: dict[str, Any]) -> str:
         f"plan's planner alone {z['plan_ratio']:.3f}.",
         "",
     ]
+    caps = metrics.get("caps")
+    if caps is not None:
+        trained, acting = caps["trained"], caps["acting"]
+        lines += [
+            f"Acted with max_via {acting['max_via']}, max_edges {acting['max_edges']} "
+            f"(trained with {trained['max_via']}, {trained['max_edges']}; no weight depends "
+            "on them).",
+            "",
+        ]
     lines += _style_table([metrics["per_style"]])
     lines += world_table([metrics.get("per_world", {})])
     adapted = "deep_samples_to_threshold" in metrics["per_map"][0]

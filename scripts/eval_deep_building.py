@@ -1,0 +1,111 @@
+"""Zero-shot on held-out building floors: trained runs beside the untrained agent
+(``docs/results/deep_building.md``).
+
+python scripts/eval_deep_building.py --config configs/deep_building.yaml \\
+    --run trained=runs/deep_building/seed0 --out results/bench/deep_building.json
+
+The held-out maps are the config's (``maps.held_out`` files, ``maps.held_out_*`` generated
+floors). Each ``--run LABEL=RUN_DIR`` acts through spaces sized for them
+(:func:`ugrl.deep.evaluate.checkpoint_zero_shot`), whatever caps it was trained with; the
+row ``untrained`` is a fresh agent of the config (seed ``config.seed``): its residual's last
+layer starts at zero, so it is the value-iteration prior alone. Per map: side, via points,
+options, starts, then per agent success over every start that can reach the goal, loops and
+duration / shortest (failed starts at the cap).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+from envs.smdp import build_option_model
+from ugrl.deep.build import make_agent, make_env, make_vec_env, set_torch_threads
+from ugrl.deep.config import held_out_maps, load_deep_config, train_maps_of
+from ugrl.deep.evaluate import acting_config, checkpoint_zero_shot, zero_shot
+from ugrl.experiments.common import write_json, write_text
+
+
+def table(maps: list[dict[str, Any]], agents: dict[str, dict[str, Any]]) -> str:
+    """Markdown: one row per map, ``success / loops / ratio`` per agent, then the totals."""
+    labels = list(agents)
+    lines = [
+        "| map | side | via | options | starts |" + "".join(f" {a} |" for a in labels),
+        "|" + "---|" * (5 + len(labels)),
+    ]
+
+    def cell(row: dict[str, Any]) -> str:
+        return f"{row['success']:.3f} / {row['loops']} / {row['duration_ratio']:.4f}"
+
+    for i, info in enumerate(maps):
+        cells = [
+            info["map"],
+            f"{info['rows']}x{info['cols']}",
+            str(info["via_points"]),
+            str(info["options"]),
+            str(agents[labels[0]]["per_map"][i]["starts"]),
+        ]
+        cells += [cell(agents[label]["per_map"][i]) for label in labels]
+        lines.append("| " + " | ".join(cells) + " |")
+    total = ["**all**", "", "", "", str(agents[labels[0]]["zero_shot"]["starts"])]
+    total += [cell(agents[label]["zero_shot"]) for label in labels]
+    lines.append("| " + " | ".join(total) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", type=Path, default=Path("configs/deep_building.yaml"))
+    parser.add_argument("--run", nargs="*", default=[], metavar="LABEL=RUN_DIR")
+    parser.add_argument("--out", type=Path, default=Path("results/bench/deep_building.json"))
+    args = parser.parse_args()
+    started = time.time()
+    config = load_deep_config(args.config)
+    set_torch_threads(config)
+    maps = held_out_maps(config, train_maps_of(config))
+    e = config.env
+    infos = []
+    for gmap in maps:
+        model = build_option_model(gmap, e.clearance, e.option_range, e.speed, e.goal_reward)
+        rows, cols = gmap.shape
+        infos.append(
+            {
+                "map": gmap.name,
+                "rows": rows,
+                "cols": cols,
+                "via_points": model.n_states,
+                "options": int(model.mask.sum()),
+            }
+        )
+    acting = acting_config(config, maps)
+    agents: dict[str, dict[str, Any]] = {}
+    begun = time.perf_counter()
+    untrained = make_agent(acting, make_vec_env(acting, maps))
+    block = zero_shot(untrained, make_env(acting, maps, random_start=False))
+    parts = {key: block.pop(key) for key in ("per_map", "per_style", "per_world")}
+    agents["untrained"] = {"zero_shot": block, **parts}
+    agents["untrained"]["wall_s"] = time.perf_counter() - begun
+    for spec in args.run:
+        label, _, folder = spec.partition("=")
+        begun = time.perf_counter()
+        agents[label] = checkpoint_zero_shot(Path(folder), maps)
+        agents[label]["wall_s"] = time.perf_counter() - begun
+        print(label, agents[label]["zero_shot"], flush=True)
+    text = table(infos, agents)
+    print(text)
+    write_json(
+        args.out,
+        {
+            "config": str(args.config),
+            "runs": dict(spec.partition("=")[::2] for spec in args.run),
+            "maps": infos,
+            "agents": agents,
+            "wall_s": round(time.time() - started, 1),
+        },
+    )
+    write_text(args.out.with_suffix(".md"), text)
+
+
+if __name__ == "__main__":
+    main()
