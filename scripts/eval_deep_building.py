@@ -2,15 +2,16 @@
 (``docs/results/deep_building.md``).
 
 python scripts/eval_deep_building.py --config configs/deep_building.yaml \\
-    --run trained=runs/deep_building/seed0 --out results/bench/deep_building.json
+    --train results/deep_building_runs --out results/bench/deep_building.json
 
-The held-out maps are the config's (``maps.held_out`` files, ``maps.held_out_*`` generated
-floors). Each ``--run LABEL=RUN_DIR`` acts through spaces sized for them
-(:func:`ugrl.deep.evaluate.checkpoint_zero_shot`), whatever caps it was trained with; the
-row ``untrained`` is a fresh agent of the config (seed ``config.seed``): its residual's last
-layer starts at zero, so it is the value-iteration prior alone. Per map: side, via points,
-options, starts, then per agent success over every start that can reach the goal, loops and
-duration / shortest (failed starts at the cap).
+``--train DIR`` first trains the runs of :data:`VARIANTS` (the config, edited as each says)
+into ``DIR``; ``--run LABEL=RUN_DIR`` adds a run trained elsewhere. The held-out maps are the
+config's (``maps.held_out`` files, ``maps.held_out_*`` generated floors). Each run acts
+through spaces sized for them (:func:`ugrl.deep.evaluate.checkpoint_zero_shot`), whatever
+caps it was trained with; the row ``untrained`` is a fresh agent of the config (seed
+``config.seed``): its residual's last layer starts at zero, so it is the value-iteration
+prior alone. Per map: side, via points, options, starts, then per agent success over every
+start that can reach the goal, loops and duration / shortest (failed starts at the cap).
 """
 
 from __future__ import annotations
@@ -22,8 +23,9 @@ from typing import Any
 
 from envs.smdp import build_option_model
 from ugrl.deep.build import make_agent, make_env, make_vec_env, set_torch_threads
-from ugrl.deep.config import held_out_maps, load_deep_config, train_maps_of
+from ugrl.deep.config import DeepRunConfig, held_out_maps, load_deep_config, train_maps_of
 from ugrl.deep.evaluate import acting_config, checkpoint_zero_shot, zero_shot
+from ugrl.deep.training import run_dir, train
 from ugrl.experiments.common import write_json, write_text
 
 
@@ -54,15 +56,54 @@ def table(maps: list[dict[str, Any]], agents: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
+    "seed0": {"top": {"seed": 0}},
+    "seed1": {"top": {"seed": 1}},
+    "seed2": {"top": {"seed": 2}},
+    "no_user": {"user": {"kind": "none"}},
+    "small_only": {
+        "train_building": {"size_range": [50, 120], "via_range": [8, 16]},
+        "env": {"max_via": 16},
+    },
+}
+"""Runs of ``--train``: ``top`` keys, ``maps.train_building`` keys, other sections' keys."""
+
+
+def train_variants(config: DeepRunConfig, out: Path) -> dict[str, Path]:
+    """Train every run of :data:`VARIANTS` under ``out``; their run folders by label."""
+    folders = {}
+    for label, edits in VARIANTS.items():
+        data = config.model_dump(mode="json")
+        data.update(edits.get("top", {}))
+        data["maps"]["train_building"] = {
+            **data["maps"]["train_building"],
+            **edits.get("train_building", {}),
+        }
+        for section, values in edits.items():
+            if section not in ("top", "train_building"):
+                data[section] = {**data[section], **values}
+        data["train"] = {**data["train"], "out": str(out), "run_name": label}
+        run = DeepRunConfig.model_validate(data)
+        begun = time.perf_counter()
+        train(run)
+        print(f"trained {label} in {time.perf_counter() - begun:.0f} s", flush=True)
+        folders[label] = run_dir(run)
+    return folders
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", type=Path, default=Path("configs/deep_building.yaml"))
     parser.add_argument("--run", nargs="*", default=[], metavar="LABEL=RUN_DIR")
+    parser.add_argument("--train", type=Path, default=None, metavar="DIR")
     parser.add_argument("--out", type=Path, default=Path("results/bench/deep_building.json"))
     args = parser.parse_args()
     started = time.time()
     config = load_deep_config(args.config)
     set_torch_threads(config)
+    runs = {label: Path(folder) for label, _, folder in (r.partition("=") for r in args.run)}
+    if args.train is not None:
+        runs = train_variants(config, args.train) | runs
     maps = held_out_maps(config, train_maps_of(config))
     e = config.env
     infos = []
@@ -86,10 +127,9 @@ def main() -> None:
     parts = {key: block.pop(key) for key in ("per_map", "per_style", "per_world")}
     agents["untrained"] = {"zero_shot": block, **parts}
     agents["untrained"]["wall_s"] = time.perf_counter() - begun
-    for spec in args.run:
-        label, _, folder = spec.partition("=")
+    for label, folder in runs.items():
         begun = time.perf_counter()
-        agents[label] = checkpoint_zero_shot(Path(folder), maps)
+        agents[label] = checkpoint_zero_shot(folder, maps)
         agents[label]["wall_s"] = time.perf_counter() - begun
         print(label, agents[label]["zero_shot"], flush=True)
     text = table(infos, agents)
@@ -98,7 +138,7 @@ def main() -> None:
         args.out,
         {
             "config": str(args.config),
-            "runs": dict(spec.partition("=")[::2] for spec in args.run),
+            "runs": {label: str(folder) for label, folder in runs.items()},
             "maps": infos,
             "agents": agents,
             "wall_s": round(time.time() - started, 1),
