@@ -91,6 +91,25 @@ def train_variants(config: DeepRunConfig, out: Path) -> dict[str, Path]:
     return folders
 
 
+def totals(agents: dict[str, dict[str, Any]]) -> str:
+    """Markdown: one row per agent, its caps (trained, acting) and its totals."""
+    lines = [
+        "| agent | max_via trained / acting | starts | success | loops | duration / shortest "
+        "| value kept (mean, worst) | eval s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for label, agent in agents.items():
+        caps = agent.get("caps")
+        via = f"{caps['trained']['max_via']} / {caps['acting']['max_via']}" if caps else "-"
+        z = agent["zero_shot"]
+        lines.append(
+            f"| {label} | {via} | {z['starts']} | {z['success']:.3f} | {z['loops']} "
+            f"| {z['duration_ratio']:.4f} | {z['value_kept']:.3f}, {z['value_kept_worst']:.3f} "
+            f"| {agent['wall_s']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", type=Path, default=Path("configs/deep_building.yaml"))
@@ -132,7 +151,7 @@ def main() -> None:
         agents[label] = checkpoint_zero_shot(folder, maps)
         agents[label]["wall_s"] = time.perf_counter() - begun
         print(label, agents[label]["zero_shot"], flush=True)
-    text = table(infos, agents)
+    text = totals(agents) + "\n" + table(infos, agents)
     print(text)
     write_json(
         args.out,
