@@ -72,6 +72,7 @@ replay of the feedback it has received:
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -560,6 +561,7 @@ class DeepIWRLearner(DeepImitationPeer):
     when it runs; any other option executed in the session is the robot's.
 
     :param share: the share of the loss the intervention samples carry, in (0, 1].
+    :param imitation: :class:`DeepImitationPeer`'s settings.
     """
 
     def __init__(
@@ -570,19 +572,9 @@ class DeepIWRLearner(DeepImitationPeer):
         seed: int = 0,
         *,
         share: float = 0.5,
-        temperature: float = 0.02,
-        learning_rate: float = 1e-2,
-        gradient_steps: int = 8,
+        **imitation: Any,
     ) -> None:
-        super().__init__(
-            agent,
-            encoded,
-            epsilon,
-            seed,
-            temperature=temperature,
-            learning_rate=learning_rate,
-            gradient_steps=gradient_steps,
-        )
+        super().__init__(agent, encoded, epsilon, seed, **imitation)
         if not 0 < share <= 1:
             raise ValueError(f"share must be in (0, 1], got {share}")
         self.share = share

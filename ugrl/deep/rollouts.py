@@ -342,6 +342,22 @@ def evaluate_tabular(
     return summarise([outcomes], [env.gmap.name], gamma)
 
 
+def tabular_env(config: DeepRunConfig, gmap: GridMap) -> ViaPointNavEnv:
+    """The tabular baseline's env on ``gmap``: the deep run's env settings, world included,
+    with exploring starts."""
+    e = config.env
+    return ViaPointNavEnv(
+        gmap,
+        e.clearance,
+        e.option_range,
+        e.speed,
+        e.goal_reward,
+        e.max_options,
+        random_start=True,
+        **e.world_kwargs(),
+    )
+
+
 def train_tabular(
     config: DeepRunConfig,
     gmap: GridMap,
@@ -353,17 +369,7 @@ def train_tabular(
 ) -> tuple[Curve, GreedyStats, TabularUserReward | None]:
     """The tabular baseline (``SMDPQLearner`` via ``algos.guided.run_episode``) on one map,
     with ``user`` in the loop (its bias clamped by ``bounds``) when given."""
-    e = config.env
-    env = ViaPointNavEnv(
-        gmap,
-        e.clearance,
-        e.option_range,
-        e.speed,
-        e.goal_reward,
-        e.max_options,
-        random_start=True,
-        **e.world_kwargs(),
-    )
+    env = tabular_env(config, gmap)
     env.reset(seed=seed)
     bias = BiasTable(env.model.mask)
     reward = None if user is None else TabularUserReward(bias, config.user_reward.beta, bounds)
@@ -401,17 +407,7 @@ def train_tabular_world(
     has seen, alpha :data:`WORLD_ALPHA`), valued exactly from the map's start every
     ``every`` options: the curve's success is 1 where its greedy policy always arrives, its
     ratio the expected duration over the optimum."""
-    e = config.env
-    env = ViaPointNavEnv(
-        gmap,
-        e.clearance,
-        e.option_range,
-        e.speed,
-        e.goal_reward,
-        e.max_options,
-        random_start=True,
-        **e.world_kwargs(),
-    )
+    env = tabular_env(config, gmap)
     started = time.perf_counter()
     points = learn_in_world(
         env,

@@ -201,34 +201,15 @@ def make_deep_learner(method: str, setup: Setup, peers: PeerParams, seed: int) -
             batch_size=peers.deep_coach_batch_size,
             entropy=peers.deep_coach_entropy,
         )
-    imitation = (
-        peers.deep_imitation_temperature,
-        peers.deep_imitation_learning_rate,
-        peers.deep_imitation_gradient_steps,
-    )
+    imitation: dict[str, Any] = {
+        "temperature": peers.deep_imitation_temperature,
+        "learning_rate": peers.deep_imitation_learning_rate,
+        "gradient_steps": peers.deep_imitation_gradient_steps,
+    }
     if method == "deep_hg_dagger":
-        temperature, learning_rate, gradient_steps = imitation
-        return DeepHGDaggerLearner(
-            agent,
-            encoded,
-            epsilon,
-            seed,
-            temperature=temperature,
-            learning_rate=learning_rate,
-            gradient_steps=gradient_steps,
-        )
+        return DeepHGDaggerLearner(agent, encoded, epsilon, seed, **imitation)
     if method == "deep_iwr":
-        temperature, learning_rate, gradient_steps = imitation
-        return DeepIWRLearner(
-            agent,
-            encoded,
-            epsilon,
-            seed,
-            share=peers.iwr_share,
-            temperature=temperature,
-            learning_rate=learning_rate,
-            gradient_steps=gradient_steps,
-        )
+        return DeepIWRLearner(agent, encoded, epsilon, seed, share=peers.iwr_share, **imitation)
     raise ValueError(f"unknown deep method {method!r}; known: {', '.join(DEEP_METHODS)}")
 
 
