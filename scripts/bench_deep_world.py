@@ -26,6 +26,7 @@ from stable_baselines3.common.utils import set_random_seed
 from ugrl.deep.build import make_agent, make_env, make_vec_env, set_torch_threads
 from ugrl.deep.config import held_out_maps, load_deep_config, train_maps_of
 from ugrl.deep.evaluate import evaluate_deep, leave_one_style_out, zero_shot
+from ugrl.deep.report import adaptation_table
 from ugrl.package_data import CONFIG_DIR
 
 
@@ -67,28 +68,6 @@ def block_table(title: str, learned: list[dict[str, Any]], before: list[dict[str
     print()
 
 
-def adaptation_table(held: list[dict[str, Any]], budget: int) -> None:
-    print(
-        "| style | maps x seeds | deep: median samples | deep: not reached "
-        "| tabular: median samples | tabular: not reached | deep / tabular |"
-    )
-    print("|---|---|---|---|---|---|---|")
-    by_style: dict[str, list[dict[str, Any]]] = {}
-    for h in held:
-        for row in h["per_map"]:
-            by_style.setdefault(row["style"], []).append(row)
-    for style, rows in sorted(by_style.items()):
-        deep = [r["deep_samples_to_threshold"] for r in rows]
-        tab = [r["tabular_samples_to_threshold"] for r in rows]
-        d = statistics.median([budget if v is None else v for v in deep])
-        t = statistics.median([budget if v is None else v for v in tab])
-        print(
-            f"| {style} | {len(rows)} | {d:.0f} | {deep.count(None)} | {t:.0f} "
-            f"| {tab.count(None)} | {d / t if t else float('nan'):.3f} |"
-        )
-    print()
-
-
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("config", nargs="?", default=str(CONFIG_DIR / "deep_world.yaml"))
@@ -123,7 +102,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"seeds {config.evaluate.seeds}; evaluate-deep wall {metrics['wall_s']} s\n")
     block_table("starts", [h["per_world"] for h in held], [b["per_world"] for b in before])
     block_table("style", [h["per_style"] for h in held], [b["per_style"] for b in before])
-    adaptation_table(held, config.evaluate.adapt_budget)
+    print("\n".join(adaptation_table(held, config.evaluate.adapt_budget)) + "\n")
     print(
         "| map | plan alone | untrained | deep zero-shot | success | loops | deep samples "
         "| tabular samples |"

@@ -262,24 +262,8 @@ def held_out_style_sections(runs: list[dict[str, Any]], thr: float, budget: int)
         "at the same cadence; 'not reached' maps are counted, never dropped. Cells: median "
         "over maps and seeds.",
         "",
-        "| style | maps x seeds | deep: median samples | deep: not reached | tabular: median "
-        "samples | tabular: not reached | deep / tabular |",
-        "|---|---|---|---|---|---|---|",
     ]
-    by_style: dict[str, list[dict[str, Any]]] = {}
-    for h in held:
-        for row in h["per_map"]:
-            by_style.setdefault(row["style"], []).append(row)
-    for style, rows in sorted(by_style.items()):
-        deep = [r["deep_samples_to_threshold"] for r in rows]
-        tab = [r["tabular_samples_to_threshold"] for r in rows]
-        d_med = _median([budget if v is None else v for v in deep])
-        t_med = _median([budget if v is None else v for v in tab])
-        ratio = f"{d_med / t_med:.2f}" if t_med else "-"
-        lines.append(
-            f"| {style} | {len(rows)} | {d_med:.0f} | {deep.count(None)} | {t_med:.0f} "
-            f"| {tab.count(None)} | {ratio} |"
-        )
+    lines += adaptation_table(held, budget)
     lines += [
         "",
         "### Zero-shot per held-out map (first seed)",
@@ -296,6 +280,31 @@ def held_out_style_sections(runs: list[dict[str, Any]], thr: float, budget: int)
             f"| {_reach(row['tabular_samples_to_threshold'])} |"
         )
     lines.append("")
+    return lines
+
+
+def adaptation_table(held: list[dict[str, Any]], budget: int) -> list[str]:
+    """Samples to the threshold per style: median over maps and seeds, deep beside tabular,
+    a map not reached counted at ``budget``."""
+    lines = [
+        "| style | maps x seeds | deep: median samples | deep: not reached | tabular: median "
+        "samples | tabular: not reached | deep / tabular |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    by_style: dict[str, list[dict[str, Any]]] = {}
+    for h in held:
+        for row in h["per_map"]:
+            by_style.setdefault(row["style"], []).append(row)
+    for style, rows in sorted(by_style.items()):
+        deep = [r["deep_samples_to_threshold"] for r in rows]
+        tab = [r["tabular_samples_to_threshold"] for r in rows]
+        d_med = _median([budget if v is None else v for v in deep])
+        t_med = _median([budget if v is None else v for v in tab])
+        ratio = f"{d_med / t_med:.3f}" if t_med else "-"
+        lines.append(
+            f"| {style} | {len(rows)} | {d_med:.0f} | {deep.count(None)} | {t_med:.0f} "
+            f"| {tab.count(None)} | {ratio} |"
+        )
     return lines
 
 
