@@ -182,6 +182,7 @@ def test_deep_iwr_weighs_the_two_sample_sets_by_share(setup: Setup) -> None:
     state = setup.model.start
     own, commanded = step(setup, state), int(np.flatnonzero(setup.model.mask[state])[-1])
     iwr.update(own)  # the robot's own option, in the session
+    assert not iwr.sample_weights().any(), "no intervention yet: nothing to imitate"
     iwr.encourage(state, commanded)
     iwr.update(own._replace(action=commanded))  # the person's, when it runs
     expected = np.zeros(setup.model.mask.shape)

@@ -593,14 +593,18 @@ class DeepIWRLearner(DeepImitationPeer):
             self._commanded.add((state, action))
 
     def sample_weights(self) -> np.ndarray:
-        """IWR's ``w``: each set's counts over its size, weighted by ``share``."""
+        """IWR's ``w``: each set's counts over its size, weighted by ``share``, in the states
+        where the person intervened (**choice**, as the tabular peer imitates only there:
+        elsewhere the robot's samples are its own exploration, and cloning them would teach
+        its early random choices; with no intervention there is nothing to imitate)."""
         w = np.zeros(self.mask.shape)
         total_i, total_r = int(self.n_intervention.sum()), int(self.n_robot.sum())
         if total_i:
             w += self.share * self.n_intervention / total_i
         if total_r:
             w += (1.0 - self.share) * self.n_robot / total_r
-        return w
+        intervened = self.n_intervention.sum(axis=1, keepdims=True) > 0
+        return np.where(intervened, w, 0.0)
 
     def update(self, t: Transition) -> float:
         """Record the executed option in ``D_I`` or (in the session) ``D_nI``, refit before the
