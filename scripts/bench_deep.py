@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ugrl.deep.config import load_deep_config
+from ugrl.deep.run_config import load_deep_config
 from ugrl.deep.throughput import measure, prior_pass_ms
 from ugrl.experiments.common import write_json
 

@@ -24,9 +24,9 @@ import numpy as np
 from stable_baselines3.common.utils import set_random_seed
 
 from ugrl.deep.build import make_agent, make_env, make_vec_env, set_torch_threads
-from ugrl.deep.config import held_out_maps, load_deep_config, train_maps_of
 from ugrl.deep.evaluate import evaluate_deep, leave_one_style_out, zero_shot
 from ugrl.deep.report import adaptation_table
+from ugrl.deep.run_config import held_out_maps, load_deep_config, train_maps_of
 from ugrl.package_data import CONFIG_DIR
 
 

@@ -18,7 +18,7 @@ from typing import Any
 
 from envs.deep_nav import OptionGraph, default_max_edges, observation_bytes
 from envs.smdp import build_option_model
-from ugrl.deep.config import with_overrides
+from ugrl.deep.run_config import with_overrides
 from ugrl.deep.scale import (
     decision_ms,
     lattice_map,

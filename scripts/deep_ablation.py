@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from ugrl.deep.ablation import run_ablation
-from ugrl.deep.config import load_deep_config
+from ugrl.deep.run_config import load_deep_config
 
 
 def main() -> None:

@@ -23,8 +23,8 @@ from typing import Any
 
 from envs.smdp import build_option_model
 from ugrl.deep.build import make_agent, make_env, make_vec_env, set_torch_threads
-from ugrl.deep.config import DeepRunConfig, held_out_maps, load_deep_config, train_maps_of
 from ugrl.deep.evaluate import acting_config, checkpoint_zero_shot, zero_shot
+from ugrl.deep.run_config import DeepRunConfig, held_out_maps, load_deep_config, train_maps_of
 from ugrl.deep.training import run_dir, train
 from ugrl.experiments.common import write_json, write_text
 

@@ -164,7 +164,7 @@ def test_the_scale_benchmark_runs_at_a_tiny_size(tmp_path: Path) -> None:
 
 def test_the_building_config_validates_and_names_its_map_sources() -> None:
     from ugrl.config import ConfigError
-    from ugrl.deep.config import DeepRunConfig, load_deep_config
+    from ugrl.deep.run_config import DeepRunConfig, load_deep_config
     from ugrl.package_data import CONFIG_DIR
 
     config = load_deep_config(CONFIG_DIR / "deep_building.yaml")

@@ -17,9 +17,9 @@ from ugrl.cli import main
 from ugrl.deep import load_deep_config, run_dir, train
 from ugrl.deep.build import make_agent, make_env, make_vec_env
 from ugrl.deep.checkpoint import latest_checkpoint, load_checkpoint
-from ugrl.deep.config import train_maps_of, with_overrides
 from ugrl.deep.evaluate import acting_config
 from ugrl.deep.rollouts import greedy_actions
+from ugrl.deep.run_config import train_maps_of, with_overrides
 from ugrl.deep.scale import lattice_map
 
 TINY = {

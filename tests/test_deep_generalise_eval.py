@@ -146,7 +146,7 @@ def test_value_iteration_needs_the_option_graph(tmp_path: Path) -> None:
 def test_style_of_reads_the_generators_names_only() -> None:
     from envs.map_styles import generate_styled_map
     from envs.maps import load_map
-    from ugrl.deep.config import style_of
+    from ugrl.deep.run_config import style_of
 
     assert style_of(generate_styled_map("cave_walk", 24, 30, 3)) == "cave_walk"
     assert style_of(generate_map(24, seed=1)) == "rooms"

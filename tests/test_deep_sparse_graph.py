@@ -17,8 +17,8 @@ from ugrl.deep import checkpoint as ckpt
 from ugrl.deep import load_deep_config, run_dir, train
 from ugrl.deep.build import make_env
 from ugrl.deep.checkpoint import load_checkpoint
-from ugrl.deep.config import DeepRunConfig, with_overrides
 from ugrl.deep.evaluate import train_deep, zero_shot
+from ugrl.deep.run_config import DeepRunConfig, with_overrides
 from ugrl.deep.scale import lattice_map, replay_observation_bytes, scale_config
 
 GAMMA = 0.99

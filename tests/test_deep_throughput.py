@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from ugrl.deep.ablation import run_ablation
-from ugrl.deep.config import load_deep_config, with_overrides
+from ugrl.deep.run_config import load_deep_config, with_overrides
 from ugrl.deep.throughput import SHIPPED, VARIANTS, measure, prior_pass_ms
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "deep_nav.yaml"

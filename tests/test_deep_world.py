@@ -10,9 +10,9 @@ from envs.maps import parse_map
 from tests.conftest import config_path
 from ugrl.cli import main
 from ugrl.deep.build import make_agent, make_env, make_vec_env
-from ugrl.deep.config import DeepRunConfig, held_out_maps, load_deep_config, train_maps_of
 from ugrl.deep.evaluate import zero_shot
 from ugrl.deep.rollouts import greedy_route
+from ugrl.deep.run_config import DeepRunConfig, held_out_maps, load_deep_config, train_maps_of
 
 # The plan's best route s -> g runs straight through a wide rug (15 of its 18 cells slow);
 # the way round by m crosses it only at its corners.

@@ -25,7 +25,7 @@ from envs.maps import MapError, parse_map
 from envs.user_commands import CommandError, Subgoal
 from ugrl.config import ConfigError
 from ugrl.config_checks import load_config
-from ugrl.deep.config import load_deep_config
+from ugrl.deep.run_config import load_deep_config
 from ugrl.live.server import answer, handle_message
 from ugrl.live.session import LiveSession
 

@@ -163,7 +163,7 @@ def test_a_command_that_returns_no_command_is_an_error(tmp_path: Path) -> None:
 
 def test_ugrl_train_and_evaluate_take_a_plugin_user(tmp_path: Path) -> None:
     from ugrl.deep.build import make_user
-    from ugrl.deep.config import DeepRunConfig
+    from ugrl.deep.run_config import DeepRunConfig
     from ugrl.evaluation.runs import run_one
     from ugrl.evaluation.schema import EvalConfig
 

@@ -406,7 +406,7 @@ def test_the_deep_env_reports_the_worlds_optimum() -> None:
 
 
 def test_styled_map_lists_of_a_config_may_be_furnished() -> None:
-    from ugrl.deep.config import StyledMapsConfig
+    from ugrl.deep.run_config import StyledMapsConfig
 
     spec = {"styles": ["blocks"], "count": 2, "size_range": (24, 30)}
     plain = StyledMapsConfig.model_validate(spec).maps(12)

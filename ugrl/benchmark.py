@@ -127,7 +127,7 @@ def bench_deep(steps: int) -> dict[str, Any]:
     """CPU samples per second of the deep options agent while it learns (env steps, action
     choice and gradient steps), as shipped in ``configs/deep_generalise.yaml``: the
     :data:`ugrl.deep.throughput.SHIPPED` row of ``scripts/bench_deep.py``."""
-    config = importlib.import_module("ugrl.deep.config")
+    config = importlib.import_module("ugrl.deep.run_config")
     throughput = importlib.import_module("ugrl.deep.throughput")
     run = config.load_deep_config(CONFIG_DIR / "deep_generalise.yaml")
     (row,) = throughput.measure(run, steps, variants=[throughput.SHIPPED])

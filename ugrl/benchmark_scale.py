@@ -223,7 +223,7 @@ def _array_bytes(obj: Any, seen: set[int] | None = None) -> int:
 
 def deep_run(settings: ScaleSettings, map_file: Path, n_via: int, out: Path) -> Any:
     """The shipped deep config on one floor file (``env.max_via`` = its via points)."""
-    config = importlib.import_module("ugrl.deep.config")
+    config = importlib.import_module("ugrl.deep.run_config")
     base = config.load_deep_config(settings.deep_config)
     return config.with_overrides(
         base,
@@ -265,7 +265,7 @@ def deep_columns(
         env.reset(seed=settings.seed, options={"start": n})[0] for n in names if n != gmap.goal
     ]
     obs_bytes = sum(int(np.asarray(v).nbytes) for v in observations[0].values())
-    config = importlib.import_module("ugrl.deep.config")
+    config = importlib.import_module("ugrl.deep.run_config")
     single = config.with_overrides(run, {"train": {"n_envs": 1}})
     agent = build.make_agent(single, build.make_vec_env(single, [gmap]))
     replay_bytes = _array_bytes(agent.replay_buffer)
@@ -478,7 +478,7 @@ def format_scale(results: dict[str, Any]) -> str:
 
 def _train_rss_child(config_file: str) -> None:
     """Child of :func:`train_rss`: train, then print this process's peak RSS as JSON."""
-    from ugrl.deep.config import load_deep_config
+    from ugrl.deep.run_config import load_deep_config
     from ugrl.deep.training import train
 
     train(load_deep_config(config_file), source=config_file)

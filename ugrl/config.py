@@ -116,8 +116,8 @@ LEARNER_KINDS = ("tabular", "deep")
 
 class DeepLearnerConfig(Section):
     """The deep options agent of a guided run (``learner.kind: deep``), trained online on the
-    run's own map. ``agent`` takes the keys of ``ugrl.deep.config.AgentConfig`` and ``env``
-    those of ``ugrl.deep.config.DeepEnvConfig`` beyond the run's ``env`` section (``max_via``,
+    run's own map. ``agent`` takes the keys of ``ugrl.deep.run_config.AgentConfig`` and ``env``
+    those of ``ugrl.deep.run_config.DeepEnvConfig`` beyond the run's ``env`` section (``max_via``,
     ``grid_size``, ``option_graph``); both are checked after the config is read
     (:func:`ugrl.config_checks.check_config`: that schema imports torch)."""
 

@@ -3,7 +3,7 @@
 :func:`ugrl.config.read_config` validates the schema only, so reading a config builds no
 option model and imports no torch. :func:`check_config` then checks what needs more: the
 deep agent's ``agent`` and ``env`` sections against the deep run's schema
-(:mod:`ugrl.deep.config`, which imports torch: imported only to check a deep learner), and
+(:mod:`ugrl.deep.run_config`, which imports torch: imported only to check a deep learner), and
 the map's via points against its option model
 (:func:`ugrl.experiments.common.via_point_problems`). Both live above the schema, so the
 schema imports neither. :func:`load_config` is read and check together: what every command
@@ -59,7 +59,7 @@ def check_config(config: RunConfig, source: str | Path, *, via_points: bool = Tr
 def check_deep_sections(deep: DeepLearnerConfig) -> None:
     """Check ``agent`` and ``env`` against the deep run's schema; a :class:`ValueError`
     names the key. Imports the deep schema (and so torch) only here, for a deep learner."""
-    from ugrl.deep.config import AgentConfig, DeepEnvConfig
+    from ugrl.deep.run_config import AgentConfig, DeepEnvConfig
 
     if "gamma" in deep.agent:
         raise ValueError("learner.deep.agent.gamma: set learner.gamma instead")

@@ -8,10 +8,10 @@ One module per concern, in the order of a CleanRL script: :mod:`.config` (the YA
 
 from ugrl.deep.build import horizon_of, make_agent, make_env, make_user, make_vec_env
 from ugrl.deep.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from ugrl.deep.config import DeepRunConfig, held_out_maps, load_deep_config, train_maps_of
 from ugrl.deep.evaluate import evaluate_deep
 from ugrl.deep.generalisation import one_command_generalisation, option_geometry
 from ugrl.deep.rollouts import Curve, GreedyStats, evaluate_deep_agent, greedy_route
+from ugrl.deep.run_config import DeepRunConfig, held_out_maps, load_deep_config, train_maps_of
 from ugrl.deep.training import run_dir, train
 
 __all__ = [

@@ -14,8 +14,14 @@ from pathlib import Path
 from typing import Any
 
 from ugrl.deep.build import make_env, set_torch_threads
-from ugrl.deep.config import DeepRunConfig, held_out_maps, style_of, train_maps_of, with_overrides
 from ugrl.deep.evaluate import train_deep, zero_shot
+from ugrl.deep.run_config import (
+    DeepRunConfig,
+    held_out_maps,
+    style_of,
+    train_maps_of,
+    with_overrides,
+)
 from ugrl.experiments.common import write_json, write_text
 
 ROOMS_ONLY: dict[str, Any] = {

@@ -14,7 +14,7 @@ from envs.deep_nav import DeepNavEnv
 from envs.maps import GridMap
 from envs.users import PreferenceUser, RandomContradictoryUser, User
 from ugrl.config import PluginUserConfig, RuleUserConfig
-from ugrl.deep.config import DeepRunConfig, UserConfig
+from ugrl.deep.run_config import DeepRunConfig, UserConfig
 
 
 def set_torch_threads(config: DeepRunConfig) -> None:

@@ -1,7 +1,7 @@
 """A guided run's deep learner from its run config (``learner.kind: deep``).
 
 The run config (``ugrl.config.RunConfig``: one map, ``env``, ``learner``, ``user_reward``)
-becomes a one-map :class:`ugrl.deep.config.DeepRunConfig`, so the agent is built by the
+becomes a one-map :class:`ugrl.deep.run_config.DeepRunConfig`, so the agent is built by the
 deep runs' own factories (``ugrl.deep.build.make_env``/``make_agent``) or loaded from a
 trained run's checkpoint (``learner.deep.checkpoint``), and wrapped in
 :class:`algos.deep.guided_agent.DeepLearner` for the guided loop; the retrieval task's deep learner
@@ -26,7 +26,7 @@ from envs.retrieval import RetrievalEnv
 from envs.smdp import OptionModel
 from ugrl.config import ConfigError, RunConfig
 from ugrl.deep.build import make_agent, make_env, make_vec_env, set_torch_threads
-from ugrl.deep.config import AgentConfig, DeepEnvConfig, DeepMapsConfig, DeepRunConfig
+from ugrl.deep.run_config import AgentConfig, DeepEnvConfig, DeepMapsConfig, DeepRunConfig
 
 RETRIEVAL_AGENT: dict[str, bool] = {"value_iteration": False, "grid_encoder": True}
 """``learner.deep.agent`` keys the retrieval agent overrides (no option graph to plan over)."""

@@ -49,7 +49,7 @@ from algos.deep.reward_net import CommandDataset
 from algos.deep.smdp_dqn import SMDPDQN
 from envs.command_log import GENESIS
 from envs.files import UnreadableFileError, read_regular, regular_size
-from ugrl.deep.config import DeepRunConfig
+from ugrl.deep.run_config import DeepRunConfig
 
 FORMAT = 2
 """2: ``state.json`` pins the command log (format 1 did not: refused, start the run again)."""
@@ -515,7 +515,7 @@ def load_checkpoint(
     reward data: enough to act greedily, and ``env`` may then have other caps (``max_via``,
     ``max_edges``) than the run, since no weight's shape depends on them (``docs/deep.md``)."""
     from ugrl.deep.build import make_agent, make_vec_env
-    from ugrl.deep.config import train_maps_of
+    from ugrl.deep.run_config import train_maps_of
 
     if (root / "checkpoint").is_dir():  # a run folder
         root = root / "checkpoint"

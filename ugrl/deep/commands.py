@@ -6,8 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ugrl.deep.config import load_deep_config
 from ugrl.deep.evaluate import evaluate_checkpoint, evaluate_deep
+from ugrl.deep.run_config import load_deep_config
 from ugrl.deep.training import run_dir, train
 from ugrl.package_data import CONFIG_DIR
 

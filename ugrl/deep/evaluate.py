@@ -22,7 +22,6 @@ from ugrl.deep.build import (
     set_torch_threads,
 )
 from ugrl.deep.callbacks import CurveCallback
-from ugrl.deep.config import DeepRunConfig, held_out_maps, load_deep_config, style_of, train_maps_of
 from ugrl.deep.generalisation import one_command_generalisation
 from ugrl.deep.report import checkpoint_report, plot_learning_curves, render_report
 from ugrl.deep.rollouts import (
@@ -38,6 +37,13 @@ from ugrl.deep.rollouts import (
     summarise,
     train_tabular,
     train_tabular_world,
+)
+from ugrl.deep.run_config import (
+    DeepRunConfig,
+    held_out_maps,
+    load_deep_config,
+    style_of,
+    train_maps_of,
 )
 from ugrl.evaluation.backends import run_parallel
 from ugrl.experiments.common import write_json, write_text

@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from ugrl.deep.config import DeepRunConfig
 from ugrl.deep.rollouts import Curve
+from ugrl.deep.run_config import DeepRunConfig
 from ugrl.evaluation.statistics import mean_ci
 from ugrl.experiments.common import save_figure
 

@@ -21,7 +21,7 @@ from envs.navigation import ViaPointNavEnv
 from envs.rendering import render_rgb
 from envs.smdp_values import greedy_rollout, shortest_durations, task_q_values
 from envs.users import NoUser, User
-from ugrl.deep.config import DeepRunConfig
+from ugrl.deep.run_config import DeepRunConfig
 
 
 class StartOutcome(NamedTuple):

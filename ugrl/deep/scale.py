@@ -22,7 +22,7 @@ from algos.deep.smdp_dqn import SMDPDQN
 from envs.deep_nav import OptionGraph, observation_bytes
 from envs.maps import GridMap
 from ugrl.deep.build import make_agent, make_env, make_vec_env
-from ugrl.deep.config import DeepRunConfig, with_overrides
+from ugrl.deep.run_config import DeepRunConfig, with_overrides
 
 MARGIN = 3
 """Free cells between the border wall and the outermost via points (clearance 1 needs 2)."""

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ugrl.deep.build import make_agent, make_vec_env, set_torch_threads
-from ugrl.deep.config import DeepRunConfig, train_maps_of, with_overrides
+from ugrl.deep.run_config import DeepRunConfig, train_maps_of, with_overrides
 
 SHIPPED = "as configured (deep_generalise.yaml: 32 envs, train_freq 1, 1 reward-net step)"
 """The variant of the config as written (no override)."""

@@ -42,7 +42,7 @@ from ugrl.deep.checkpoint import (
     pinned_log,
     restore_guide,
 )
-from ugrl.deep.config import DeepRunConfig, train_maps_of
+from ugrl.deep.run_config import DeepRunConfig, train_maps_of
 from ugrl.experiments.common import write_text
 
 DEFAULT_NAME = "deepnav"

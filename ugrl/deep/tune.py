@@ -25,8 +25,8 @@ from stable_baselines3.common.utils import set_random_seed
 
 from ugrl.config import ConfigError
 from ugrl.deep.build import make_agent, make_env, make_vec_env, set_torch_threads
-from ugrl.deep.config import DeepRunConfig, load_deep_config, train_maps_of
 from ugrl.deep.rollouts import evaluate_deep_agent
+from ugrl.deep.run_config import DeepRunConfig, load_deep_config, train_maps_of
 from ugrl.experiments.common import write_text
 
 TUNED_KEYS: tuple[str, ...] = (
