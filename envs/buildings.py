@@ -37,16 +37,14 @@ from envs.map_styles import (
     HOP,
     _bordered,
     _connect,
-    _fix,
     _flipped,
     _Layout,
     _named,
     _safe_main,
     _splits,
-    goal_reachers,
+    reachable,
 )
 from envs.maps import Cell, GridMap, bfs_distances, validate
-from envs.smdp import build_option_model
 
 MIN_SIDE = 50
 """Smallest side :func:`generate_building` accepts (building scale is 150 and up; smaller
@@ -437,19 +435,13 @@ def generate_building(
         if placed is None:
             continue
         start, goal, others = placed
-        gmap: GridMap | None = _named(label, walls, start, goal, others)
-        safe, dist = _safe_main(walls)
-        for _ in range(4):
-            assert gmap is not None
-            model = build_option_model(gmap, 1.0, option_range, speed)
-            reach = goal_reachers(model)
-            if reach.all():
-                gmap = dataclasses.replace(gmap, source=source)
-                validate(gmap)
-                return gmap
-            gmap = _fix(gmap, reach, ~safe, dist, budget)
-            if gmap is None:
-                break
+        repaired = reachable(
+            _named(label, walls, start, goal, others), walls, budget, 1.0, option_range, speed
+        )
+        if repaired is not None:
+            gmap = dataclasses.replace(repaired[0], source=source)
+            validate(gmap)
+            return gmap
     raise ValueError(
         f"building style {style!r} found no {rows}x{cols} floor (seed {seed}) with "
         f"{budget} via points whose goal every via point reaches"

@@ -694,6 +694,29 @@ def _place(
     return start, goal, chosen
 
 
+def reachable(
+    gmap: GridMap,
+    walls: np.ndarray,
+    max_via: int,
+    clearance: float,
+    option_range: float,
+    speed: float,
+) -> tuple[GridMap, OptionModel] | None:
+    """``gmap`` repaired (at most four times, :func:`_fix`) until options reach its goal from
+    every via point, with its option model; ``None`` when a repair finds no way."""
+    safe, dist = _safe_main(walls)
+    for _ in range(4):
+        model = build_option_model(gmap, clearance, option_range, speed)
+        reach = goal_reachers(model)
+        if reach.all():
+            return gmap, model
+        fixed = _fix(gmap, reach, ~safe, dist, max_via)
+        if fixed is None:
+            return None
+        gmap = fixed
+    return None
+
+
 def _fix(
     gmap: GridMap, reach: np.ndarray, blocked: np.ndarray, dist: np.ndarray, max_via: int
 ) -> GridMap | None:
@@ -796,21 +819,21 @@ def generate_styled_map(
         if placed is None:
             continue
         start, goal, others = placed
-        gmap: GridMap | None = _named(label, walls, start, goal, others)
-        safe, dist = _safe_main(walls)
-        for _ in range(4):
-            assert gmap is not None
-            model = build_option_model(gmap, clearance, option_range, speed)
-            reach = goal_reachers(model)
-            if reach.all():
-                validate(gmap, source=f"generate_styled_map({style!r}, {rows}, {cols}, {seed})")
-                if attempt >= DIRECT_ATTEMPTS or not _direct(model):
-                    return gmap
-                fallback = fallback or gmap
-                break
-            gmap = _fix(gmap, reach, ~safe, dist, max_via)
-            if gmap is None:
-                break
+        repaired = reachable(
+            _named(label, walls, start, goal, others),
+            walls,
+            max_via,
+            clearance,
+            option_range,
+            speed,
+        )
+        if repaired is None:
+            continue
+        gmap, model = repaired
+        validate(gmap, source=f"generate_styled_map({style!r}, {rows}, {cols}, {seed})")
+        if attempt >= DIRECT_ATTEMPTS or not _direct(model):
+            return gmap
+        fallback = fallback or gmap
     if fallback is not None:
         return fallback
     raise ValueError(
