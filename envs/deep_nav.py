@@ -445,6 +445,12 @@ class EncodedModel:
     (0 where the option is not applicable)."""
     mask: np.ndarray
     """``(n_states, n_actions)`` applicability of the model's options."""
+    successors: np.ndarray | None = None
+    """``(n_states, n_actions)``: the state each option reaches, where every outcome is
+    deterministic (what :func:`algos.composite_plan.plan_composite` plans on); ``None`` when
+    some option has several outcomes."""
+    goal: int = -1
+    """The model's terminal state (with ``successors``)."""
 
     def stacked(self) -> dict[str, np.ndarray]:
         """The observations as one batch (``(n_states, ...)`` per key, their own dtypes)."""
@@ -718,7 +724,8 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         self.map_index, self.state, self.doors_shut, self.doors_known = saved
         slots = np.array([self.to_slot_action(a) for a in range(model.n_actions)])
         slot_actions = np.where(model.mask, slots, 0)
-        return EncodedModel(observations, slot_actions, model.mask.copy())
+        successors = model.next_state.copy() if model.deterministic else None
+        return EncodedModel(observations, slot_actions, model.mask.copy(), successors, model.goal)
 
     # ------------------------------------------------------------------ dynamics
 

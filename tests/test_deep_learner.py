@@ -6,15 +6,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from algos.composite_plan import plan_composite
 from algos.deep.guided_agent import DeepLearner
-from algos.protocols import GuidedLearner
+from algos.protocols import GuidedLearner, policy_table
 from algos.transition import Transition
+from envs.simulated_users import AdversarialUser
+from envs.smdp_values import greedy_rollout
 from envs.users import NoUser
 from tests.conftest import config_path
 from ugrl.cli import main
 from ugrl.config import ConfigError, DeepLearnerConfig, RunConfig, with_learner
 from ugrl.config_checks import load_config
-from ugrl.experiments.common import build_setup
+from ugrl.experiments.common import Setup, build_setup
 
 SMALL_AGENT = {"learning_starts": 16, "batch_size": 16, "train_freq": 4, "features_dim": 16}
 
@@ -58,7 +61,7 @@ def test_a_command_trains_the_reward_net_and_its_reward_is_clamped(paper: RunCon
     learner.encourage(state, commanded)
     assert learner.agent.commands.n_commands == 1 and learner.bias.counts[state, commanded] == 1
     learner.agent.fit_user_reward(200)
-    learner._cache = None
+    learner.invalidate()
     raw = learner.agent.reward_net(learner._batch)[state].detach().numpy()[learner.slots[state]]
     assert raw[commanded] == raw[options].max() > 0
     tables = learner.tables()
@@ -154,3 +157,44 @@ def test_a_guided_run_starts_from_a_trained_checkpoint(paper: RunConfig, tmp_pat
     other = deep.model_copy(update={"agent": {**deep.agent, "features_dim": 8}})
     with pytest.raises(ConfigError, match=r"learner\.deep\.checkpoint .*do not fit"):
         build_setup(with_deep(guided, other))
+
+
+def adversarial_routes(setup: Setup) -> list[bool]:
+    """Whether the greedy route loops, from every state, after an adversarial session."""
+    model = setup.model
+    names = [n for n in model.state_names if n not in ("start", "goal")]
+    user = AdversarialUser(names[0], names[1], range(6))
+    setup.train(user, range(6))
+    table = policy_table(setup.learner)
+    return [
+        greedy_rollout(model, table, s, setup.config.learner.gamma).looped
+        for s in range(model.n_states)
+        if model.mask[s].any()
+    ]
+
+
+def test_the_planned_composite_is_the_optimum_of_the_learners_own_reward(paper: RunConfig) -> None:
+    setup = build_setup(deep_config(paper))
+    learner = setup.learner
+    assert isinstance(learner, DeepLearner) and learner.successors is not None
+    assert not any(adversarial_routes(setup)), "the planned composite never loops"
+    tables = learner.tables()
+    q_target = np.take_along_axis(
+        learner.agent.user_reward_table(learner._batch)[1], learner.slots, axis=1
+    )
+    model = setup.model
+    expected = plan_composite(q_target, tables.r_user, model.next_state, model.mask, model.goal)
+    assert np.array_equal(tables.q_comp, np.where(model.mask, expected, 0.0))
+    assert np.any(tables.r_user != 0), "the adversary's commands reached r_U"
+
+
+def test_the_composite_critic_is_the_ablation(paper: RunConfig) -> None:
+    config = deep_config(paper)
+    deep = config.learner.deep.model_copy(update={"composite": "critic"})
+    setup = build_setup(with_deep(config, deep))
+    learner = setup.learner
+    assert isinstance(learner, DeepLearner) and learner.successors is None
+    q_comp = learner._q_values()[1]
+    assert np.array_equal(learner.tables().q_comp, np.where(setup.model.mask, q_comp, 0.0))
+    with pytest.raises(ValueError, match="composite must be one of"):
+        DeepLearner(learner.agent, learner.encoded_model(), composite="dream")

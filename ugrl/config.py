@@ -145,6 +145,12 @@ class DeepLearnerConfig(Section):
         "zone_channel, world_channels",
     )
     epsilon: float = Field(0.3, ge=0, le=1, description="exploration while guided")
+    composite: Literal["plan", "critic"] = Field(
+        "plan",
+        description="what the guided deep learner acts on: 'plan', the composite optimum "
+        "of its task critic and clamped user reward (algos.composite_plan; deterministic "
+        "options), or 'critic', its composite critic Q_C (the ablation)",
+    )
     episode_scale: float = Field(
         0.3,
         gt=0,

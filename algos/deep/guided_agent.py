@@ -10,7 +10,12 @@ does with a state differs:
   (map tensor, via-point slots, mask, option graph: :meth:`envs.deep_nav.DeepNavEnv.encoded_model`
   for navigation, :meth:`envs.deep_retrieval.DeepRetrievalEnv.encoded_model` for the retrieval
   task); each option maps to its padded ``(primitive, slot)`` action in that state;
-* ``act`` is epsilon-greedy on the masked ``Q_C`` of the network (own seeded generator);
+* ``act`` is epsilon-greedy (own seeded generator) on the composite optimum planned from
+  the task critic and the clamped user reward (:func:`algos.composite_plan.plan_composite`,
+  with deterministic options and ``composite="plan"``), or on the network's composite
+  critic ``Q_C`` (``composite="critic"``, and always with stochastic outcomes): the planned
+  optimum is the policy the guarantee speaks of, where a critic trained for a few dozen
+  episodes under contradictory commands is not;
 * ``update`` stores the executed option in the SMDP replay buffer and trains both critics
   online every ``train_freq`` options (``SMDPDQN.train``, which also fits the user-reward
   network on the commands so far), with a hard target update every
@@ -36,6 +41,7 @@ from stable_baselines3.common.type_aliases import TrainFreq
 from stable_baselines3.common.utils import polyak_update
 
 from algos.bias import BiasTable
+from algos.composite_plan import plan_composite
 from algos.deep.smdp_dqn import SMDPDQN
 from algos.protocols import ValueTables
 from algos.tabular import best_option
@@ -69,7 +75,13 @@ class DeepLearner:
     :param epsilon: exploration probability of :meth:`act` with ``explore=True``.
     :param seed: seed of the exploration and tie-breaking generator.
     :param learn: ``False`` freezes the critics (evaluation): updates store nothing.
+    :param composite: ``"plan"``: act on :func:`algos.composite_plan.plan_composite` of the
+        task critic's target network and the clamped user reward (where ``encoded`` has
+        deterministic ``successors``; else on the critic); ``"critic"``: on the composite
+        critic ``Q_C`` (the ablation).
     """
+
+    composites = ("plan", "critic")
 
     kind = "deep"
 
@@ -80,9 +92,12 @@ class DeepLearner:
         epsilon: float = 0.3,
         seed: int = 0,
         learn: bool = True,
+        composite: str = "plan",
     ) -> None:
         if not 0 <= epsilon <= 1:
             raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
+        if composite not in self.composites:
+            raise ValueError(f"composite must be one of {self.composites}, got {composite!r}")
         self.agent = agent
         self.epsilon = epsilon
         self.learn = learn
@@ -94,6 +109,10 @@ class DeepLearner:
         self.slots = encoded.slot_actions
         """``(n_states, n_actions)``: the padded action of each model option in each state."""
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
+        self._tables: ValueTables | None = None
+        self.successors = encoded.successors if composite == "plan" else None
+        """Where each option leads, when the learner plans its composite (else ``None``)."""
+        self.goal = encoded.goal
         self.observations = encoded.observations
         self._batch = {
             key: th.as_tensor(rows, dtype=th.float32) for key, rows in encoded.stacked().items()
@@ -105,7 +124,7 @@ class DeepLearner:
 
     def encoded_model(self) -> EncodedModel:
         """The states this learner observes, for another learner on the same agent (a peer)."""
-        return EncodedModel(self.observations, self.slots, self.mask)
+        return EncodedModel(self.observations, self.slots, self.mask, self.successors, self.goal)
 
     # ------------------------------------------------------------------ acting
 
@@ -122,9 +141,9 @@ class DeepLearner:
         return self._cache
 
     def scores(self, state: int) -> np.ndarray:
-        """What the greedy choice maximises in ``state``: the network's ``Q_C`` (a peer on
-        the same agent reads another critic)."""
-        return self._q_values()[1][state]
+        """What the greedy choice maximises in ``state``: the composite values of
+        :meth:`tables` (a peer on the same agent reads another critic)."""
+        return self.tables().q_comp[state]
 
     def _allowed(self, state: int, mask: np.ndarray | None) -> np.ndarray:
         allowed = self.mask[state] if mask is None else np.asarray(mask, dtype=bool)
@@ -142,6 +161,11 @@ class DeepLearner:
     def greedy(self, state: int) -> int:
         """The greedy option on :meth:`scores` (ties: lowest index), consuming no randomness."""
         return best_option(self.scores(state), self.mask[state])
+
+    def invalidate(self) -> None:
+        """Forget the cached values: the networks changed (a training step, a target update,
+        a reward-net fit or a load outside :meth:`update`)."""
+        self._cache = self._tables = None
 
     # ------------------------------------------------------------------ learning
 
@@ -165,9 +189,10 @@ class DeepLearner:
         steps = agent.num_timesteps
         if steps > agent.learning_starts and steps % self.train_every == 0:
             agent.train(agent.gradient_steps, agent.batch_size)
-            self._cache = None
+            self.invalidate()
         if steps % agent.target_update_interval == 0:
             polyak_update(agent.q_net.parameters(), agent.q_net_target.parameters(), agent.tau)
+            self.invalidate()
         return 0.0
 
     # ------------------------------------------------------------------ commands
@@ -186,23 +211,29 @@ class DeepLearner:
     def add_command(self, state: int, action: int, kind: str) -> None:
         """One command on model option ``action`` in ``state`` into the reward net's data."""
         self.agent.add_command(self.observations[state], int(self.slots[state, action]), kind)
+        self.invalidate()  # the first command switches r_U on
 
     # ------------------------------------------------------------------ inspection
 
     def tables(self) -> ValueTables:
-        """``Q_T``, ``Q_C`` of the critics and the clamped ``r_U`` of the reward network
-        (bounds from the task critic's target network, as in training)."""
-        n, n_actions = self.mask.shape
-        q_task, q_comp = self._q_values()
-        rows = {k: v.repeat_interleave(n_actions, dim=0) for k, v in self._batch.items()}
-        actions = th.as_tensor(self.slots.reshape(-1), dtype=th.long).reshape(-1, 1)
-        r_user = self.agent.user_reward(rows, actions)[0].numpy().reshape(n, n_actions)
-        zero = np.zeros(self.mask.shape)
-        return ValueTables(
-            np.where(self.mask, q_task, zero),
-            np.where(self.mask, r_user, zero),
-            np.where(self.mask, q_comp, zero),
-        )
+        """``Q_T`` of the task critic, the clamped ``r_U`` of the reward network (bounds from
+        the task critic's target network, as in training) and the composite values the
+        learner acts on: planned from ``Q_T^-`` and that ``r_U``, or the composite critic's
+        (see the class). Cached until the critics next change."""
+        if self._tables is None:
+            q_task, q_comp = self._q_values()
+            r_user, q_target = (
+                np.take_along_axis(table, self.slots, axis=1)
+                for table in self.agent.user_reward_table(self._batch)
+            )
+            zero = np.zeros(self.mask.shape)
+            r_user = np.where(self.mask, r_user, zero)
+            if self.successors is not None:
+                q_comp = plan_composite(q_target, r_user, self.successors, self.mask, self.goal)
+            self._tables = ValueTables(
+                np.where(self.mask, q_task, zero), r_user, np.where(self.mask, q_comp, zero)
+            )
+        return self._tables
 
     @property
     def clamp_rate(self) -> float:

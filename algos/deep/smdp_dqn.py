@@ -238,6 +238,22 @@ class SMDPDQN(DQN):
             upper = self.bounds.upper(q_act, v_task)
             return self.bounds.clamp(raw, q_act, v_task), raw, lower, upper
 
+    def user_reward_table(
+        self, observations: dict[str, th.Tensor]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(clamped r_U, Q_T^-)`` of every padded action of a batch, each
+        ``(batch, n_actions)``: :meth:`user_reward` for all options at once, with the task
+        critic's target network it is clamped by (``algos.composite_plan`` plans on both)."""
+        with th.no_grad():
+            q_task = self.q_net_target.q_values(observations)[0]
+            if len(self.commands) == 0:
+                raw = th.zeros_like(q_task)
+            else:
+                raw = self.beta * self.reward_net(observations)
+            if self.bounds is not None:
+                raw = self.bounds.clamp(raw, q_task, q_task.max(dim=1, keepdim=True).values)
+        return raw.numpy().astype(np.float64), q_task.numpy().astype(np.float64)
+
     # ----------------------------------------------------------------- update
 
     def compute_targets(self, replay_data: DictReplayBufferSamples) -> TargetBatch:

@@ -110,8 +110,9 @@ def build_deep_learner(
     agent = make_agent(deep_config, make_vec_env(deep_config, [gmap]))
     if trained is not None:
         start_from(agent, trained, f"learner.deep.checkpoint {checkpoint}")
+    deep = config.learner.deep
     return DeepLearner(
-        agent, encoder.encoded_model(), config.learner.deep.epsilon, seed=config.seed
+        agent, encoder.encoded_model(), deep.epsilon, seed=config.seed, composite=deep.composite
     )
 
 

@@ -169,6 +169,7 @@ def carry(setup: Setup, previous: Setup | None) -> None:
     start_from(agent, before, f"the previous map {previous.env.gmap.name!r}")
     agent.commands = CommandDataset.from_state_dict(before.commands.state_dict())
     agent.num_timesteps = before.num_timesteps
+    setup.learner.invalidate()
     if isinstance(setup.learner, DeepTamerLearner):
         assert isinstance(previous.learner, DeepTamerLearner)
         setup.learner.h_net.load_state_dict(previous.learner.h_net.state_dict())
