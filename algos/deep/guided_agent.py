@@ -19,7 +19,9 @@ does with a state differs:
 * ``update`` stores the executed option in the SMDP replay buffer and trains both critics
   online every ``train_freq`` options (``SMDPDQN.train``, which also fits the user-reward
   network on the commands so far), with a hard target update every
-  ``target_update_interval`` options, as SB3's DQN does in ``learn``;
+  ``target_update_interval`` options, as SB3's DQN does in ``learn``; before
+  ``learning_starts`` (the critics' warm-up) the user-reward network is fitted on the same
+  schedule once a command exists, so a person's first commands count at once;
 * ``encourage``/``discourage`` (on the learner or on its ``bias`` table: the same thing, so
   code that hands the guided loop ``setup.bias`` drives either kind) count the command in a
   :class:`algos.bias.BiasTable` and add it to ``SMDPDQN.add_command`` (the reward net's
@@ -187,9 +189,16 @@ class DeepLearner:
         self.updates += 1
         agent.num_timesteps += 1
         steps = agent.num_timesteps
-        if steps > agent.learning_starts and steps % self.train_every == 0:
-            agent.train(agent.gradient_steps, agent.batch_size)
-            self.invalidate()
+        if steps % self.train_every == 0:
+            if steps > agent.learning_starts:
+                agent.train(agent.gradient_steps, agent.batch_size)  # the reward net too
+                self.invalidate()
+            elif len(agent.commands):
+                # commands teach the reward net from the first one on, as the bias table
+                # counts them at once: the critics' warm-up is for their replay, not for it
+                sample = agent.replay_buffer.sample(agent.batch_size)
+                agent.fit_user_reward(visited=sample.observations)
+                self.invalidate()
         if steps % agent.target_update_interval == 0:
             polyak_update(agent.q_net.parameters(), agent.q_net_target.parameters(), agent.tau)
             self.invalidate()
