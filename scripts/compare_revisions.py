@@ -1,7 +1,8 @@
 """Before/after throughput and learning speed of two revisions, measured in the same run.
 
 Usage: ``python scripts/compare_revisions.py --before be3cd05 --seeds 5 --out out.json``
-(``--only env,learners,convergence,adoption,harmonic`` picks measurements). The revision
+(``--only env,learners,convergence,adoption,harmonic,deep_scale`` picks measurements;
+``--repeats N`` alternates N before/after pairs, for a noisy machine). The revision
 ``--before`` is exported with ``git archive`` to a temporary folder; each measurement runs
 in a subprocess whose imports come from one tree (``PYTHONPATH``), with the same harness
 code (this file) for both, so the ratios compare code, not measuring methods. Only public
@@ -22,7 +23,7 @@ from io import BytesIO
 from pathlib import Path
 from typing import Any
 
-MEASURES = ("env", "learners", "convergence", "adoption", "harmonic")
+MEASURES = ("env", "learners", "convergence", "adoption", "harmonic", "deep_scale")
 HERE = Path(__file__).resolve()
 ROOT = HERE.parent.parent
 
@@ -138,6 +139,27 @@ def measure_harmonic(size: int) -> dict[str, Any]:
     return {k: row.get(k) for k in keys}
 
 
+def measure_deep_scale(n_via: int, side: int, samples: int) -> dict[str, Any]:
+    """CPU samples/s of the deep agent learning on a ``corridor_rooms`` floor (seed 0), as the
+    ``deep samples/s`` column of ``ugrl benchmark --scale`` measures it (the shipped
+    ``configs/deep_building.yaml``, ``env.max_via`` = the floor's via points, 50 commands)."""
+    import tempfile as tmp
+
+    from envs.buildings import generate_building
+    from envs.maps import save_map
+    from ugrl.benchmark_scale import FULL, deep_run
+    from ugrl.deep import throughput
+
+    gmap = generate_building("corridor_rooms", side, side, 0, n_via=n_via)
+    with tmp.TemporaryDirectory(prefix="ugrl-scale-") as folder:
+        map_file = Path(folder) / f"{gmap.name}.txt"
+        save_map(gmap, map_file)
+        run = deep_run(FULL, map_file, len(gmap.via_points), Path(folder) / "runs")
+        warmup = run.agent.learning_starts + run.train.n_envs
+        (row,) = throughput.measure(run, samples, warmup=warmup, variants=[throughput.SHIPPED])
+    return {"floor": gmap.name, "samples_per_s_cpu": row["samples_per_s_cpu"]}
+
+
 def run_measure(name: str, args: argparse.Namespace) -> dict[str, Any]:
     if name == "env":
         return measure_env(args.env_steps)
@@ -149,6 +171,8 @@ def run_measure(name: str, args: argparse.Namespace) -> dict[str, Any]:
         return measure_adoption(args.seeds)
     if name == "harmonic":
         return measure_harmonic(args.harmonic_size)
+    if name == "deep_scale":
+        return measure_deep_scale(args.scale_via, args.scale_side, args.scale_samples)
     raise ValueError(f"unknown measurement {name!r}; known: {', '.join(MEASURES)}")
 
 
@@ -184,6 +208,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--updates", type=int, default=20_000)
     parser.add_argument("--env-steps", type=int, default=50_000)
     parser.add_argument("--harmonic-size", type=int, default=1000)
+    parser.add_argument("--scale-via", type=int, default=256, help="via points, deep_scale")
+    parser.add_argument("--scale-side", type=int, default=200, help="floor side, deep_scale")
+    parser.add_argument("--scale-samples", type=int, default=1000, help="timed, deep_scale")
+    parser.add_argument("--repeats", type=int, default=1, help="before/after pairs, alternated")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--measure", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -197,18 +225,24 @@ def main(argv: list[str] | None = None) -> None:
         f"--updates={args.updates}",
         f"--env-steps={args.env_steps}",
         f"--harmonic-size={args.harmonic_size}",
+        f"--scale-via={args.scale_via}",
+        f"--scale-side={args.scale_side}",
+        f"--scale-samples={args.scale_samples}",
     ]
     results: dict[str, Any] = {"before": args.before, "after": "working tree"}
     with tempfile.TemporaryDirectory(prefix="ugrl-before-") as tmp:
         before = export_revision(args.before, Path(tmp))
         for name in args.only.split(","):
             started = time.perf_counter()
+            pairs = [
+                (in_tree(before, name, forward), in_tree(ROOT, name, forward))
+                for _ in range(args.repeats)
+            ]
             results[name] = {
-                "before": in_tree(before, name, forward),
-                "after": in_tree(ROOT, name, forward),
-                "wall_s": None,
+                "before": pairs[0][0] if args.repeats == 1 else [b for b, _ in pairs],
+                "after": pairs[0][1] if args.repeats == 1 else [a for _, a in pairs],
+                "wall_s": time.perf_counter() - started,
             }
-            results[name]["wall_s"] = time.perf_counter() - started
             print(json.dumps({name: results[name]}), flush=True)
     if args.out is not None:
         from ugrl.experiments.common import write_json

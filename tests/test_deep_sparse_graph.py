@@ -202,3 +202,36 @@ def test_a_sparse_run_resumes_as_if_uninterrupted(
             for name, tensor in agent.get_parameters()[part].items():
                 assert th.equal(tensor, uninterrupted.get_parameters()[part][name]), name
     assert resumed.commands.n_commands == uninterrupted.commands.n_commands > 0
+
+
+def test_replay_samples_carry_the_edges_without_their_padding(
+    envs: tuple[DeepNavEnv, DeepNavEnv],
+) -> None:
+    """A sample's edge lists are cut to the most rows its values use, ``s'`` shares ``s``'s,
+    padded back they are the observed ones, and a command given in an observed state is
+    found in a sample of it (the reward net's key ignores the padding)."""
+    from algos.deep.buffers import SMDPReplayBuffer, pad_rows, used_rows
+    from algos.deep.reward_net import CommandDataset
+
+    env = envs[1]
+    buf = SMDPReplayBuffer(16, env.observation_space, env.action_space, "cpu", n_envs=2)
+    observed = []
+    for map_index in (0, 5):  # the default map and the 40-via-point lattice
+        obs, _ = env.reset(seed=0, options={"map": map_index})
+        observed.append(obs)
+    batch = {k: np.stack([o[k] for o in observed]) for k in observed[0]}
+    for _ in range(4):
+        buf.add(batch, batch, np.zeros((2, 1)), np.zeros(2), np.zeros(2), [{"duration": 1.0}] * 2)
+    assert len(buf.shared["edges"]) == 2
+    sample = buf.sample(64)  # both maps drawn (all but surely)
+    edges = sample.observations["edges"]
+    assert sample.next_observations["edges"] is edges
+    assert edges.shape[1] == max(used_rows(o["edges"]) for o in observed) < env.max_edges
+    full = pad_rows(edges, env.max_edges).numpy()
+    for row in full:
+        assert any(np.array_equal(row, o["edges"]) for o in observed)
+    data = CommandDataset()
+    data.add(observed[1], int(np.flatnonzero(observed[1]["action_mask"])[0]), +1)
+    rows = data.rows_of(sample.observations)
+    is_lattice = [np.array_equal(row, observed[1]["edges"]) for row in full]
+    assert rows.tolist() == [0 if hit else -1 for hit in is_lattice]

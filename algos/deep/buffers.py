@@ -16,7 +16,10 @@ SB3's own update, and the same from :class:`algos.deep.smdp_dqn.SMDPDQN`'s two-c
 Observation keys that are a function of the map alone (:data:`SHARED_KEYS`: the sparse option
 graph, ``obs["edges"]``, the same in every state of a map) are stored once per distinct value
 (``shared``) and each transition keeps its index: a map of 256 via points has ~160 KB of
-edges, which a plain buffer would copy twice into every transition.
+edges, which a plain buffer would copy twice into every transition. A sample carries them cut
+to the longest of its rows' values without their padding (:func:`used_rows`: trailing
+all-zero rows, ``obs["edges"]`` rows that are no option), ``s`` and ``s'`` alike, so a batch
+that is copied, concatenated and searched moves the options, not ``max_edges`` rows.
 """
 
 from __future__ import annotations
@@ -34,6 +37,22 @@ SHARED_KEYS: tuple[str, ...] = ("edges",)
 """Observation keys stored once per distinct value (``SMDPReplayBuffer.shared``)."""
 
 
+def used_rows(values: np.ndarray) -> int:
+    """Rows of ``values`` (an observation's value of a :data:`SHARED_KEYS` key) up to its last
+    row that is not all zero: the rest is padding."""
+    used = np.flatnonzero(values.reshape(len(values), -1).any(axis=1))
+    return int(used[-1]) + 1 if used.size else 0
+
+
+def pad_rows(values: th.Tensor, rows: int) -> th.Tensor:
+    """``(batch, n, ...)`` values of a :data:`SHARED_KEYS` key with zero rows appended up to
+    ``rows`` (what the buffer's samples cut off), to join observations of the full size."""
+    if values.shape[1] >= rows:
+        return values
+    tail = values.new_zeros((values.shape[0], rows - values.shape[1], *values.shape[2:]))
+    return th.cat([values, tail], dim=1)
+
+
 class SMDPReplayBuffer(DictReplayBuffer):
     """``DictReplayBuffer`` plus per-transition durations.
 
@@ -43,7 +62,8 @@ class SMDPReplayBuffer(DictReplayBuffer):
 
     ``observations[key]`` of a :data:`SHARED_KEYS` key holds ``(buffer_size, n_envs, 1)``
     int32 indices into ``shared[key]`` (its distinct values, in the order first stored);
-    samples carry the values themselves.
+    samples carry the values themselves, without the padding rows that every sampled value
+    has (:func:`used_rows`; :func:`pad_rows` restores the observed size).
     """
 
     def __init__(
@@ -88,32 +108,58 @@ class SMDPReplayBuffer(DictReplayBuffer):
             for key, space in self.shared_spaces.items()
         }
         self._shared_index: dict[str, dict[bytes, int]] = {k: {} for k in self.shared_spaces}
+        self._shared_rows: dict[str, np.ndarray] = {
+            k: np.zeros(0, dtype=np.int64) for k in self.shared_spaces
+        }
+        """:func:`used_rows` of each value of ``shared[key]``."""
+        self._last: dict[str, np.ndarray] = {
+            k: np.full(self.n_envs, -1, dtype=np.int64) for k in self.shared_spaces
+        }
+        """The index each env's last value had: a map's states share it, so most values are
+        compared with one stored value, not hashed."""
 
     def set_shared(self, key: str, values: np.ndarray) -> None:
         """Replace ``shared[key]`` (a checkpoint's), reindexing its values."""
         self.shared[key] = np.ascontiguousarray(values)
         self._shared_index[key] = {row.tobytes(): i for i, row in enumerate(self.shared[key])}
+        self._shared_rows[key] = np.array([used_rows(v) for v in self.shared[key]], np.int64)
+        self._last[key][:] = -1
 
     def _intern(self, key: str, values: np.ndarray) -> np.ndarray:
         """``(n_envs, 1)`` indices of ``values`` (one per env) in ``shared[key]``, adding the
         values not stored yet."""
-        index = self._shared_index[key]
+        index, last = self._shared_index[key], self._last[key]
         space = self.shared_spaces[key]
         rows = np.ascontiguousarray(values, dtype=space.dtype).reshape(-1, *space.shape)  # type: ignore[misc]
         out = np.empty((len(rows), 1), dtype=np.int32)
         for i, row in enumerate(rows):
+            if last[i] >= 0 and np.array_equal(self.shared[key][last[i]], row):
+                out[i] = last[i]
+                continue
             found = index.get(row.tobytes())
             if found is None:
                 found = index[row.tobytes()] = len(self.shared[key])
                 self.shared[key] = np.concatenate([self.shared[key], row[None]])
-            out[i] = found
+                self._shared_rows[key] = np.append(self._shared_rows[key], used_rows(row))
+            out[i] = last[i] = found
         return out
 
     def _stored(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {k: self._intern(k, v) if k in self.shared else v for k, v in obs.items()}
 
-    def _values(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return {k: self.shared[k][v[:, 0]] if k in self.shared else v for k, v in obs.items()}
+    def _values(
+        self, obs: dict[str, np.ndarray], next_obs: dict[str, np.ndarray]
+    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """The sampled indices' values of the shared keys, cut to the most rows any of them
+        uses (one cut for ``s`` and ``s'``, which are joined for one target pass); ``s'``
+        takes ``s``'s array where both index the same values (a transition stays on its map)."""
+        obs, next_obs = dict(obs), dict(next_obs)
+        for key, values in self.shared.items():
+            now, then = obs[key][:, 0], next_obs[key][:, 0]
+            rows = max(int(self._shared_rows[key][np.concatenate([now, then])].max()), 1)
+            obs[key] = values[:, :rows][now]
+            next_obs[key] = obs[key] if np.array_equal(now, then) else values[:, :rows][then]
+        return obs, next_obs
 
     def add(  # type: ignore[override]
         self,
@@ -141,16 +187,11 @@ class SMDPReplayBuffer(DictReplayBuffer):
     ) -> DictReplayBufferSamples:
         # SB3's buffers draw from the global generator, seeded by set_random_seed
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002
-        obs_ = self._normalize_obs(
-            self._values({k: o[batch_inds, env_indices, :] for k, o in self.observations.items()}),
-            env,
+        values = self._values(
+            {k: o[batch_inds, env_indices, :] for k, o in self.observations.items()},
+            {k: o[batch_inds, env_indices, :] for k, o in self.next_observations.items()},
         )
-        next_obs_ = self._normalize_obs(
-            self._values(
-                {k: o[batch_inds, env_indices, :] for k, o in self.next_observations.items()}
-            ),
-            env,
-        )
+        obs_, next_obs_ = (self._normalize_obs(v, env) for v in values)
         assert isinstance(obs_, dict) and isinstance(next_obs_, dict)
         discounts = self.gamma ** self.durations[batch_inds, env_indices].astype(np.float64)
         discounts = discounts.astype(np.float32).reshape(-1, 1)
@@ -158,10 +199,15 @@ class SMDPReplayBuffer(DictReplayBuffer):
             self.rewards[batch_inds, env_indices].reshape(-1, 1), env
         )
         dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
+        # the sampled observations are fresh arrays (fancy indexing): tensors share them
+        tensors = {
+            id(o): th.as_tensor(o, device=self.device)
+            for o in (*obs_.values(), *next_obs_.values())
+        }
         return DictReplayBufferSamples(
-            observations={key: self.to_torch(o) for key, o in obs_.items()},
+            observations={key: tensors[id(o)] for key, o in obs_.items()},
             actions=self.to_torch(self.actions[batch_inds, env_indices]),
-            next_observations={key: self.to_torch(o) for key, o in next_obs_.items()},
+            next_observations={key: tensors[id(o)] for key, o in next_obs_.items()},
             dones=self.to_torch(dones).reshape(-1, 1),
             rewards=self.to_torch(discounts * raw_reward),
             discounts=self.to_torch(discounts),

@@ -24,7 +24,7 @@ from gymnasium import spaces
 from torch import nn
 
 from algos.bias import BiasTable
-from algos.deep.buffers import SHARED_KEYS
+from algos.deep.buffers import SHARED_KEYS, pad_rows, used_rows
 from algos.deep.policies import DeepNavExtractor, head_actions, option_slots, slot_head
 from algos.deep.value_iteration import first_equal_rows
 
@@ -56,13 +56,15 @@ def _row_keys(batch: Any, keys: tuple[str, ...]) -> list[bytes]:
 
 
 def _digests(values: np.ndarray) -> list[bytes]:
-    """SHA-256 of each row's integers (int64), hashed once per distinct row: the states of a
-    map share it, and a replayed batch holds few maps."""
+    """SHA-256 of each row's integers (int64) without its padding rows
+    (:func:`algos.deep.buffers.used_rows`: an observation and a replay sample, which is cut,
+    are the same state), hashed once per distinct row: the states of a map share it, and a
+    replayed batch holds few maps."""
     rows = np.ascontiguousarray(values)
     first = first_equal_rows(rows, np.zeros((len(rows), 0), dtype=bool))
     digests: dict[int, bytes] = {}
     for b in np.unique(first):
-        whole = np.ascontiguousarray(rows[b], dtype=np.int64)
+        whole = np.ascontiguousarray(rows[b, : used_rows(rows[b])], dtype=np.int64)
         digests[int(b)] = hashlib.sha256(whole.tobytes()).digest()
     return [digests[int(b)] for b in first]
 
@@ -177,8 +179,17 @@ class CommandDataset:
         """The dataset row of each observation of a batch (a replay sample), ``-1`` for an
         observation no command was given in."""
         keys = _keys(obs)
-        batch = {k: obs[k].cpu().numpy() for k in keys}
-        return np.array([self._index.get(key, -1) for key in _row_keys(batch, keys)], np.int64)
+        masks = np.ascontiguousarray(obs["action_mask"].cpu().numpy(), dtype=np.float32)
+        if "masks" not in self._cache:
+            commanded = np.asarray(self.observations["action_mask"], dtype=np.float32)
+            self._cache["masks"] = {m.tobytes() for m in commanded}
+        # a state's key holds its mask: only rows with a commanded state's mask can match
+        maybe = np.array([m.tobytes() in self._cache["masks"] for m in masks], dtype=bool)
+        rows = np.full(len(masks), -1, dtype=np.int64)
+        if maybe.any():
+            batch = {k: obs[k].cpu().numpy()[maybe] for k in keys}
+            rows[maybe] = [self._index.get(key, -1) for key in _row_keys(batch, keys)]
+        return rows
 
     def batch(self, device: th.device | str = "cpu") -> dict[str, th.Tensor]:
         """The commanded observations as tensors, each key in its observation dtype."""
@@ -238,6 +249,8 @@ def fit_reward_net(
     all_target = th.as_tensor(data.targets(), dtype=th.float32, device=device)
     if visited is not None:
         seen = {k: visited[k].to(device=device, dtype=all_obs[k].dtype) for k in all_obs}
+        # a replay sample's shared keys come without their padding rows (SMDPReplayBuffer)
+        seen |= {k: pad_rows(seen[k], all_obs[k].shape[1]) for k in SHARED_KEYS if k in seen}
         rows_seen = th.as_tensor(data.rows_of(visited), device=device)
         seen_target = th.where(
             (rows_seen >= 0).unsqueeze(-1),
