@@ -44,8 +44,9 @@ channel is, so configs and checkpoints of maps without slow floor or doors load 
 
 
 EDGE_WORLD_FEATURES: tuple[str, ...] = ("slow", "door", "door_shut")
-"""``obs["world"][i, (j * P + p) * 3 + f]`` (``world_channels``, dense ``option_graph``): of
-the planned path of option ``p -> j`` from slot ``i``, the fraction of its length on slow
+"""``obs["world"][i, (j * P + p) * 3 + f]`` (``world_channels``, dense ``option_graph``), or
+``obs["world"][e, f]`` for the option of row ``e`` of ``obs["edges"]`` (sparse; 0 on padding
+rows): of the planned path of option ``p -> j`` from slot ``i``, the fraction of its length on slow
 floor, whether it meets a door (:attr:`envs.world.World.meets`) the robot has not seen, and
 whether it meets one seen shut. What the deep agent's edge model reads to learn what the
 plan's durations miss (``docs/deep.md``, "The world")."""
@@ -160,7 +161,9 @@ def observation_space(
     paths = (max_via, len(PRIMITIVES) * len(PATH_FEATURES))
     dense, sparse = option_graph is True, option_graph == "sparse"
     per_option = (max_via, max_via * len(PRIMITIVES) * len(EDGE_WORLD_FEATURES))
-    world = world_channels and dense
+    if sparse:  # one row per row of obs["edges"]
+        per_option = (edges[0], len(EDGE_WORLD_FEATURES))
+    world = world_channels and (dense or sparse)
     return spaces.Dict(
         {
             "grid": spaces.Box(0, GRID_SCALE, shape, np.uint8)
@@ -347,9 +350,13 @@ class MapEncoding:
         features.setflags(write=False)
         return features
 
-    def edge_world(self, open_doors: Sequence[int], shut_doors: Sequence[int]) -> np.ndarray:
+    def edge_world(
+        self, open_doors: Sequence[int], shut_doors: Sequence[int], sparse: bool = False
+    ) -> np.ndarray:
         """``obs["world"]`` (:data:`EDGE_WORLD_FEATURES`) with the doors ``open_doors`` and
-        ``shut_doors`` seen (all 0 on a map without a world)."""
+        ``shut_doors`` seen (all 0 on a map without a world): per slot pair, or with
+        ``sparse`` per row of ``obs["edges"]`` (the same values: the world's features are 0
+        off the options)."""
         n, n_p, n_f = self.model.n_states, len(PRIMITIVES), len(EDGE_WORLD_FEATURES)
         out = np.zeros((self.max_via, self.max_via, n_p, n_f), dtype=np.float32)
         if self.world is not None:
@@ -360,6 +367,11 @@ class MapEncoding:
             out[:n, :n, :, 0] = slow
             out[:n, :n, :, 1] = meets[..., unknown].any(axis=-1)
             out[:n, :n, :, 2] = meets[..., list(shut_doors)].any(axis=-1)
+        if sparse:
+            rows = np.zeros((self.max_edges, n_f), dtype=np.float32)
+            _, source, target, primitive, _ = self.edges[: self.n_edges].T
+            rows[: self.n_edges] = out[source, target, primitive]
+            return rows
         return out.reshape(self.max_via, -1)
 
     @functools.cached_property
@@ -429,7 +441,7 @@ class MapEncoding:
             obs["paths"] = np.zeros((self.max_via, own.shape[1]), dtype=np.float32)
             obs["paths"][:n] = own
         if open_doors is not None:
-            obs["world"] = self.edge_world(open_doors, shut_doors)
+            obs["world"] = self.edge_world(open_doors, shut_doors, option_graph == "sparse")
         return obs
 
 
@@ -489,7 +501,8 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
     |  | | (``option_graph="sparse"``, ``EDGE_COLUMNS``) |
     | ``paths`` | ``Box(0, 1, (max_via, 8))`` | its options' path features (``option_paths``) |
     | ``world`` | ``Box(0, 1, (max_via, 6 max_via))`` | per option: slow, door, door seen shut |
-    |  | | (``world_channels``, dense ``option_graph``; ``EDGE_WORLD_FEATURES``) |
+    |  | | (``world_channels``, dense ``option_graph``; ``EDGE_WORLD_FEATURES``; sparse: |
+    |  | | ``(max_edges, 3)``, a row per row of ``edges``) |
 
     ``G = grid_size``; the map is resampled to ``G x G`` (obstacle fraction per block), each
     value ``v`` in [0, 1] stored as ``round(255 * v)`` (``GRID_SCALE``). Slot
@@ -685,7 +698,7 @@ class DeepNavEnv(gym.Env[dict[str, np.ndarray], np.int64]):
         model, s, n_p = self.model, self.state, len(PRIMITIVES)
         shut = tuple(np.flatnonzero(self.doors_shut & self.doors_known).tolist())
         seen_open = tuple(np.flatnonzero(~self.doors_shut & self.doors_known).tolist())
-        per_option = self.world_channels and self.option_graph is True  # obs["world"]
+        per_option = self.world_channels and bool(self.option_graph)  # obs["world"]
         key: tuple[Any, ...] = (s, self.phase, self.grid_dtype, self.option_graph)
         key += (self.option_paths, shut, *((seen_open,) if per_option else ()))
         obs = self.current.observations.get(key)

@@ -123,11 +123,13 @@ def route_names(agent: object, text: str, run: DeepRunConfig) -> list[str]:
     return [env.model.action_name(a) for _, a in steps]
 
 
-def test_a_trained_deep_agent_goes_round_the_slow_patch_on_its_plans_route() -> None:
+@pytest.mark.parametrize("graph", [True, "sparse"])
+def test_a_trained_deep_agent_goes_round_the_slow_patch_on_its_plans_route(graph: object) -> None:
     """The untrained agent follows the plan (straight through the rug); a few hundred
-    seeded samples teach its edge model what slow floor costs, and it goes round by m."""
+    seeded samples teach its edge model what slow floor costs, and it goes round by m (on
+    the dense option graph and on the edge list)."""
     th.set_num_threads(1)
-    run = small_run(400)
+    run = small_run(400, option_graph=graph)
     gmap = parse_map(RUG)
     agent = make_agent(run, make_vec_env(run, [gmap]))
     assert route_names(agent, RUG, run) == ["line->g"]
@@ -223,3 +225,69 @@ def test_a_command_on_a_world_observation_is_learned_with_what_the_robot_saw() -
 def test_adapt_needs_a_checkpoint(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["evaluate-deep", config_path("deep_world.yaml"), "--adapt"]) == 2
     assert "--adapt needs --checkpoint" in capsys.readouterr().err
+
+
+def test_the_edge_model_on_the_sparse_graph_equals_the_dense_one() -> None:
+    """``obs["world"]`` per row of the edge list (``option_graph: sparse``) and the edge model
+    on it give the dense graph's corrected durations, values, critics and regression loss, to
+    float tolerance, with the same weights (perturbed from the plan's, so the corrections
+    are not the identity) and doors seen shut."""
+    th.manual_seed(0)
+    maps = [parse_map(RUG), parse_map(DOORED)]
+    runs = {graph: small_run(1, option_graph=graph) for graph in (True, "sparse")}
+    agents = {g: make_agent(r, make_vec_env(r, maps)) for g, r in runs.items()}
+    dense, sparse = agents[True].q_net, agents["sparse"].q_net
+    with th.no_grad():
+        for p in dense.parameters():
+            p.add_(0.3 * th.randn_like(p))
+    sparse.load_state_dict(dense.state_dict())
+    batches: dict[object, list[dict[str, np.ndarray]]] = {}
+    steps: dict[object, list[tuple[int, float, dict[str, np.ndarray]]]] = {}
+    for graph, run in runs.items():
+        env = make_env(run, maps, random_start=False)
+        batches[graph], steps[graph] = [], []
+        for index, gmap in enumerate(maps):
+            for start in env.maps[index].model.state_names:
+                if start == gmap.goal:
+                    continue
+                shut = np.ones(env.worlds[index].n_doors, dtype=bool)  # type: ignore[union-attr]
+                opts = {"map": index, "start": start, "doors_shut": shut}
+                obs, _ = env.reset(seed=0, options=opts)
+                action = int(np.flatnonzero(obs["action_mask"])[-1])
+                after, _, _, _, info = env.step(action)
+                batches[graph].append(obs)
+                steps[graph].append((action, float(info["duration"]), after))
+        batches[graph] += [after for _, _, after in steps[graph]]  # some saw a door shut
+    assert "world" in batches["sparse"][0] and batches["sparse"][0]["world"].shape[1] == 3
+    obs = {
+        g: {k: th.as_tensor(np.stack([o[k] for o in b])) for k in b[0]} for g, b in batches.items()
+    }
+    with th.no_grad():
+        model_d, model_s = dense.edge_model, sparse.edge_model
+        assert model_d is not None and model_s is not None
+        assert dense.prior is not None and sparse.prior is not None
+        per_pair = model_d.durations(obs[True], dense.prior)  # (B, K, K, P)
+        per_option = model_s.durations(obs["sparse"], sparse.prior)  # (B, E)
+        edges = obs["sparse"]["edges"].long()
+        rows, at = th.nonzero(edges[..., 0] > 0, as_tuple=True)
+        options = edges[rows, at]
+        on_edges = per_pair[rows, options[:, 1], options[:, 2], options[:, 3]]
+        assert th.allclose(per_option[rows, at], on_edges, rtol=1e-5)
+        assert int(th.isfinite(per_pair).sum()) == int(th.isfinite(per_option).sum())
+        applicable, planned = model_s.planned(obs["sparse"])
+        assert not th.allclose(per_option[applicable], planned[applicable], rtol=0.05)
+        world = obs["sparse"]["world"]
+        assert (world[..., 0] > 0).any() and (world[..., 2] > 0).any()  # slow, seen shut
+        values_d = dense.prior.log_values(None, obs[True]["slots"][:, :, 8] > 0.5, per_pair)
+        values_s = sparse.prior.log_values(edges, obs["sparse"]["slots"][:, :, 8] > 0.5, per_option)
+        assert th.allclose(values_s, values_d, rtol=1e-5)
+        for q_d, q_s in zip(dense.q_values(obs[True]), sparse.q_values(obs["sparse"]), strict=True):
+            assert th.allclose(q_s, q_d, rtol=1e-5, atol=1e-7)
+    losses = []
+    for graph, model in ((True, model_d), ("sparse", model_s)):
+        actions = th.tensor([[a] for a, _, _ in steps[graph]])
+        durations = th.tensor([d for _, d, _ in steps[graph]]) / 30.0
+        after = {k: th.as_tensor(np.stack([o[k] for _, _, o in steps[graph]])) for k in obs[graph]}
+        first = {k: v[: len(actions)] for k, v in obs[graph].items()}
+        losses.append(model.loss(first, actions, durations, after))
+    assert th.allclose(losses[1], losses[0], rtol=1e-5)

@@ -26,7 +26,7 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from torch import nn
 from torch.nn import functional as F
 
-from algos.deep.value_iteration import UNREACHABLE, GraphValueIteration
+from algos.deep.value_iteration import UNREACHABLE, GraphValueIteration, robot_options
 
 MASKED_VALUE = -1.0e9
 """Value of an inapplicable option: finite, so ``0 * value`` stays 0 (no NaN)."""
@@ -99,8 +99,16 @@ class DeepNavExtractor(BaseFeaturesExtractor):
         paths_shape = getattr(observation_space.spaces.get("paths"), "shape", None)
         self.n_path_features = 0 if paths_shape is None else int(paths_shape[-1])
         world_shape = getattr(observation_space.spaces.get("world"), "shape", None)
-        # the world features of the robot's options to each slot (envs.deep_nav.EDGE_WORLD_FEATURES)
-        self.n_world_features = 0 if world_shape is None else int(world_shape[-1]) // slot_shape[0]
+        mask_shape = observation_space["action_mask"].shape
+        assert mask_shape is not None
+        self.n_primitives = int(mask_shape[0]) // int(slot_shape[0])
+        # the world features (envs.deep_nav.EDGE_WORLD_FEATURES) of the robot's options to
+        # each slot: a row of the dense graph's, or one per option of the edge list (sparse)
+        self.n_world_features = 0
+        if world_shape is not None and "edges" in observation_space.spaces:
+            self.n_world_features = self.n_primitives * int(world_shape[-1])
+        elif world_shape is not None:
+            self.n_world_features = int(world_shape[-1]) // slot_shape[0]
         # slot features, the robot's own slot features, the robot's options to the slot
         # (their path features, when observed: what a rule over paths reads), the map
         self.slot_mlp = nn.Sequential(
@@ -116,9 +124,7 @@ class DeepNavExtractor(BaseFeaturesExtractor):
         observed = graph_space is not None or self.sparse
         self.graph_rounds = graph_rounds if observed else 0
         if observed and self.graph_rounds:
-            mask_shape = observation_space["action_mask"].shape
-            assert mask_shape is not None
-            n_edge = 2 * (int(mask_shape[0]) // int(slot_shape[0]))  # applicable, duration
+            n_edge = 2 * self.n_primitives  # applicable, duration
             dense = graph_space is not None and str(graph_space.dtype) == "uint8"
             self.graph_scale = 1.0 / 255.0 if dense or self.sparse else 1.0
             self.edge_in = nn.Linear(n_edge * features_dim, features_dim)
@@ -175,7 +181,7 @@ class DeepNavExtractor(BaseFeaturesExtractor):
             *(("grid",) if self.cnn is not None else ()),
             *(("paths",) if self.n_path_features else ()),
             *(("world",) if self.n_world_features else ()),
-            *(graph if self.graph_rounds else ()),
+            *(graph if self.graph_rounds or (self.sparse and self.n_world_features) else ()),
         )
 
     @property
@@ -197,7 +203,12 @@ class DeepNavExtractor(BaseFeaturesExtractor):
         parts = [slots, robot]
         if self.n_path_features:
             parts.append(observations["paths"].float())
-        if self.n_world_features:
+        if self.n_world_features and self.sparse:
+            robot = slots[:, :, 7].argmax(dim=1)  # (B, E, F) per option: the robot's
+            world = observations["world"].float()
+            own = robot_options(observations["edges"], world, robot, k, self.n_primitives, 0.0)
+            parts.append(own.reshape(world.shape[0], k, self.n_world_features))
+        elif self.n_world_features:
             world = observations["world"].float()  # (B, i, j * P * F): the robot's row
             own = (world * slots[:, :, 7:8]).sum(dim=1)
             parts.append(own.reshape(world.shape[0], k, self.n_world_features))
@@ -319,24 +330,49 @@ class EdgeModel(nn.Module):
         return self.out(self.net(th.cat([features, planned.unsqueeze(-1)], dim=-1)))
 
     def planned(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
-        """``(applicable, d)`` of every edge ``(B, K, K, P)``: the graph's durations, the
-        robot's row at the slots' full precision."""
-        slots, graph = obs["slots"], obs["graph"].float()  # type: ignore[index]
+        """``(applicable, d)`` of every edge: ``(B, K, K, P)`` per slot pair of the dense
+        graph, or ``(B, E)`` per row of the edge list (``obs["edges"]``); the graph's
+        durations, the robot's own options at the slots' full precision."""
+        slots = obs["slots"]  # type: ignore[index]
         b, k, p = slots.shape[0], slots.shape[1], self.n_primitives
-        edges = graph.reshape(b, k, k, 2 * p)
-        applicable = edges[..., :p] > 127.0
-        planned = edges[..., p:] / 255.0
         robot = slots[:, :, 7].argmax(dim=1)
-        planned[th.arange(b, device=slots.device), robot] = slots[:, :, 10 + p : 10 + 2 * p]
+        own = slots[:, :, 10 + p : 10 + 2 * p]  # (B, K, P): the robot's options to each slot
+        if "edges" in obs:
+            edges = obs["edges"]  # type: ignore[index]
+            applicable = edges[..., 0] > 0
+            planned = edges[..., 4].float() / 255.0
+            source, target, primitive = (edges[..., c].long() for c in (1, 2, 3))
+            robots = applicable & (source == robot.unsqueeze(1))
+            exact = own[th.arange(b, device=slots.device).unsqueeze(1), target, primitive]
+            return applicable, th.where(robots, exact, planned)
+        graph = obs["graph"].float().reshape(b, k, k, 2 * p)  # type: ignore[index]
+        applicable = graph[..., :p] > 127.0
+        planned = graph[..., p:] / 255.0
+        planned[th.arange(b, device=slots.device), robot] = own
         return applicable, planned
 
     def features(self, obs: PyTorchObs) -> th.Tensor:
+        """:data:`envs.deep_nav.EDGE_WORLD_FEATURES` of every edge, in :meth:`planned`'s
+        layout with the features last."""
         world = obs["world"].float()  # type: ignore[index]
+        if "edges" in obs:  # a replay sample's edge list may come without its padding rows
+            return world[:, : obs["edges"].shape[1]]  # type: ignore[index]
         b, k = world.shape[0], world.shape[1]
         return world.reshape(b, k, k, self.n_primitives, self.n_features)
 
+    @staticmethod
+    def ends(obs: PyTorchObs, values: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Per-slot ``values`` ``(B, K)`` at each edge's source and target, broadcastable
+        to :meth:`planned`'s layout."""
+        if "edges" in obs:
+            edges = obs["edges"]  # type: ignore[index]
+            source, target = edges[..., 1].long(), edges[..., 2].long()
+            return values.gather(1, source), values.gather(1, target)
+        return values[:, :, None, None], values[:, None, :, None]
+
     def durations(self, obs: PyTorchObs, prior: GraphValueIteration) -> th.Tensor:
-        """Effective normalised duration of every edge, ``(B, K, K, P)`` (``inf``: none).
+        """Effective normalised duration of every edge, in :meth:`planned`'s layout
+        (``(B, K, K, P)`` or ``(B, E)``; ``inf``: none).
 
         An edge that may fail (``q = 1 - sigmoid(f)`` it arrives) is worth trying from ``i``
         for ``q g^(d e^m) V(j) + (1 - q) g^(back) V_alt(i)``, ``V`` the values with every
@@ -361,9 +397,12 @@ class EdgeModel(nn.Module):
             rate = prior.log_rate.exp()
             once = th.where(applicable, arrive - log_arrive / rate, inf)  # tried once, no return
             sure = th.where(applicable & (log_fail < math.log(SURE)), arrive, inf)
-            log_v = prior.log_values(None, goal, once)  # (B, K)
-            log_alt = prior.log_values(None, goal, sure)
-            fallback = log_alt[:, :, None, None] - log_v[:, None, :, None]  # V_alt(i) / V(j)
+            edges = obs.get("edges")  # type: ignore[union-attr]
+            log_v = prior.log_values(edges, goal, once)  # (B, K)
+            log_alt = prior.log_values(edges, goal, sure)
+            alt_source, _ = self.ends(obs, log_alt)
+            _, v_target = self.ends(obs, log_v)
+            fallback = alt_source - v_target  # V_alt(i) / V(j)
             tried = th.logaddexp(
                 log_arrive - rate * arrive,
                 log_fail - rate * planned * back.exp() + fallback.clamp(max=-UNREACHABLE),
@@ -388,7 +427,17 @@ class EdgeModel(nn.Module):
         target = actions.reshape(-1).long() % k
         robot = slots[:, :, 7].argmax(dim=1)
         after = next_obs["slots"][:, :, 7].argmax(dim=1)  # type: ignore[index]
-        features = self.features(obs)[rows, robot, target, primitive]
+        if "edges" in obs:  # the executed option's row of the edge list
+            edges = obs["edges"]  # type: ignore[index]
+            executed = (
+                (edges[..., 0] > 0)
+                & (edges[..., 1].long() == robot.unsqueeze(1))
+                & (edges[..., 2].long() == target.unsqueeze(1))
+                & (edges[..., 3].long() == primitive.unsqueeze(1))
+            )
+            features = self.features(obs)[rows, executed.float().argmax(dim=1)]
+        else:
+            features = self.features(obs)[rows, robot, target, primitive]
         planned = slots[rows, target, 10 + self.n_primitives + primitive].clamp(min=1e-4)
         m, f, back = self(features, planned).unbind(-1)
         arrived, turned = after == target, after == robot
@@ -454,7 +503,7 @@ class SlotQNetwork(BasePolicy):
                     "value_prior needs the option graph: env option_graph=True or 'sparse'"
                 )
             self.prior = GraphValueIteration(n_primitives=self.n_primitives, **value_prior)
-            if "world" in keys and "graph" in keys:  # the edge model reads the dense graph
+            if "world" in keys:  # per option of the dense graph or of the edge list
                 self.edge_model = EdgeModel(self.n_primitives)
             for head in (self.task_head, self.comp_head):
                 last = [m for m in head if isinstance(m, nn.Linear)][-1]

@@ -31,7 +31,7 @@ from algos.deep.value_iteration import first_equal_rows
 OBS_KEYS = ("grid", "slots", "action_mask")
 OPTIONAL_KEYS = ("graph", "edges", "paths", "world")
 """Observation keys kept when present (``DeepNavEnv(option_graph=True or "sparse",
-option_paths=True)``, and ``world`` with ``world_channels`` and the dense graph)."""
+option_paths=True)``, and ``world`` with ``world_channels`` and an option graph)."""
 
 
 def _keys(obs: Any) -> tuple[str, ...]:

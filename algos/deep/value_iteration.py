@@ -307,6 +307,53 @@ def shortest_float(
     return values
 
 
+def edge_shortest_float(
+    edges: th.Tensor, durations: th.Tensor, goal: th.Tensor, max_rounds: int | None = None
+) -> th.Tensor:
+    """:func:`shortest_float` over option edge lists: ``durations`` ``(batch, E)`` of the
+    options of ``edges`` ``(batch, E, 5)`` (``inf``, and padding rows: no option). The same
+    synchronous rounds as scatter minima over the options that exist (``O(E)`` a round, not
+    ``O(K^2)``), so the same values: ``min_p (d_p) + v`` and ``min_p (d_p + v)`` round alike."""
+    with th.no_grad():
+        b, k = goal.shape
+        valid = edges[..., 0] > 0
+        source = th.where(valid, edges[..., 1].long(), 0)
+        target = th.where(valid, edges[..., 2].long(), 0)
+        step = th.where(valid, durations, th.full_like(durations, float("inf")))
+        zero = th.zeros((b, k), dtype=durations.dtype, device=durations.device)
+        inf = th.full_like(zero, float("inf"))
+        values = th.where(goal, zero, inf)
+        for _ in range(k - 1 if max_rounds is None else max_rounds):
+            through = step + values.gather(1, target)  # (B, E): the option, then its target's
+            best = inf.scatter_reduce(1, source, through, "amin")
+            relaxed = th.where(goal, zero, best)
+            if th.equal(relaxed, values):
+                break
+            values = relaxed
+    return values
+
+
+def robot_options(
+    edges: th.Tensor,
+    values: th.Tensor,
+    robot: th.Tensor,
+    n_slots: int,
+    n_primitives: int,
+    fill: float = float("inf"),
+) -> th.Tensor:
+    """``(batch, K, P, ...)`` values of the options from slot ``robot`` (``(batch,)``), of
+    per-option ``values`` ``(batch, E, ...)`` aligned with ``edges``: entry ``[b, j, p]``
+    holds option ``p: robot -> j``'s, ``fill`` where there is none, as the robot's row of a
+    dense graph does (``inf`` durations, 0 world features)."""
+    b = edges.shape[0]
+    own = (edges[..., 0] > 0) & (edges[..., 1].long() == robot.unsqueeze(1))
+    rows, at = th.nonzero(own, as_tuple=True)
+    out = values.new_full((b, n_slots, n_primitives, *values.shape[2:]), fill)
+    target, primitive = edges[rows, at, 2].long(), edges[rows, at, 3].long()
+    out[rows, target, primitive] = values[rows, at]
+    return out
+
+
 class GraphValueIteration(nn.Module):
     """``Q_prior`` of the robot's options, ``(batch, n_primitives * K)``, from the observation.
 
@@ -344,9 +391,10 @@ class GraphValueIteration(nn.Module):
         """``log V`` of every slot, ``(batch, K)``, iterated to the fixed point, over option
         edge lists ``(batch, E, 5)`` (:func:`option_edges` of an observation).
 
-        ``durations``: ``(batch, K, K, P)`` normalised edge durations that replace the
-        edges' (``inf`` where no edge), from a learned per-edge correction
-        (:func:`shortest_float`; ``edges`` is then not read); ``None``: the edges' own codes.
+        ``durations``: normalised edge durations that replace the edges' (``inf`` where no
+        edge), from a learned per-edge correction: ``(batch, K, K, P)`` per slot pair
+        (:func:`shortest_float`; ``edges`` is then not read), or ``(batch, E)`` per option of
+        ``edges`` (:func:`edge_shortest_float`); ``None``: the edges' own codes.
 
         ``rate`` is one scalar, so the best route of the log-space Bellman-Ford is the
         shortest one and ``log V = -rate * d(route)``: the shortest durations are found once,
@@ -354,7 +402,12 @@ class GraphValueIteration(nn.Module):
         and only the product with ``rate`` is differentiated, the same gradient as through
         the ``max`` of every round.
         """
-        if durations is not None:
+        if durations is not None and durations.dim() == 2:
+            assert edges is not None, "per-option durations need their edges"
+            shortest = edge_shortest_float(edges, durations, goal, self.max_rounds)
+            reachable = th.isfinite(shortest)
+            shortest = th.where(reachable, shortest, th.zeros_like(shortest))
+        elif durations is not None:
             shortest = shortest_float(durations, goal, self.max_rounds)
             reachable = th.isfinite(shortest)
             shortest = th.where(reachable, shortest, th.zeros_like(shortest))
@@ -381,7 +434,10 @@ class GraphValueIteration(nn.Module):
         robot's own options then take theirs from its row, where ``inf`` is no option)."""
         slots = observations["slots"]
         goal = slots[:, :, 8] > 0.5
-        edges = None if durations is not None else self.option_edges(observations)
+        per_option = durations is not None and durations.dim() == 2
+        edges = (
+            None if durations is not None and not per_option else self.option_edges(observations)
+        )
         values = self.log_values(edges, goal, durations)  # (B, K)
         p = self.n_primitives
         # the robot's own options (slot features: from the robot's via point), full precision
@@ -390,7 +446,11 @@ class GraphValueIteration(nn.Module):
             own = slots[:, :, 10 + p : 10 + 2 * p]
         else:
             robot = slots[:, :, 7].argmax(dim=1)
-            own = durations[th.arange(len(robot), device=robot.device), robot]  # (B, K, P)
+            if per_option:
+                assert edges is not None
+                own = robot_options(edges, durations, robot, slots.shape[1], p)
+            else:
+                own = durations[th.arange(len(robot), device=robot.device), robot]  # (B, K, P)
             applicable = applicable & th.isfinite(own)
             own = th.where(applicable, own, th.zeros_like(own))
         durations = own
