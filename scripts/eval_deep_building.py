@@ -12,6 +12,12 @@ caps it was trained with; the row ``untrained`` is a fresh agent of the config (
 ``config.seed``): its residual's last layer starts at zero, so it is the value-iteration
 prior alone. Per map: side, via points, options, starts, then per agent success over every
 start that can reach the goal, loops and duration / shortest (failed starts at the cap).
+
+Beside them, in the same run, the tabular stack on the same maps (``--tabular-budget 0``
+leaves it out): the option model's build (harmonic controller included, planned afresh,
+process CPU seconds) and SMDP Q-learning from scratch until its greedy route from ``start``
+is task-optimal (``ugrl.benchmark_scale.learn_to_optimal``, as ``ugrl benchmark --scale``:
+one-step and with ``--tabular-planning`` backups an option; seed ``config.seed``).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from envs.smdp import build_option_model
+from ugrl.benchmark_scale import learn_to_optimal
 from ugrl.deep.build import make_agent, make_env, make_vec_env, set_torch_threads
 from ugrl.deep.evaluate import acting_config, checkpoint_zero_shot, zero_shot
 from ugrl.deep.run_config import DeepRunConfig, held_out_maps, load_deep_config, train_maps_of
@@ -110,12 +117,55 @@ def totals(agents: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def tabular(gmaps: list[Any], config: DeepRunConfig, budget: int, planning: int) -> list[dict]:
+    """Per map: the option model's build (CPU s, planned afresh) and the tabular learners'
+    samples, episodes and CPU seconds until their greedy route from ``start`` is optimal."""
+    e = config.env
+    rows = []
+    for gmap in gmaps:
+        began = time.process_time()
+        model = build_option_model(
+            gmap, e.clearance, e.option_range, e.speed, e.goal_reward, cached=False
+        )
+        row: dict[str, Any] = {"map": gmap.name, "build_s": time.process_time() - began}
+        row["one_step"] = learn_to_optimal(gmap, model, budget, 0, config.seed)
+        if planning:
+            row["planning"] = learn_to_optimal(gmap, model, budget, planning, config.seed)
+        rows.append(row)
+        print("tabular", row, flush=True)
+    return rows
+
+
+def tabular_table(rows: list[dict], agents: dict[str, dict[str, Any]]) -> str:
+    """Markdown: per map, the tabular build and learning beside each agent's zero-shot
+    duration / shortest (0 samples on the map)."""
+    labels = list(agents)
+    learners = [k for k in ("one_step", "planning") if k in rows[0]]
+    head = ["map", "option model build s"]
+    head += [f"tabular {k}: samples / episodes / CPU s to optimal" for k in learners]
+    head += [f"{a} zero-shot" for a in labels]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def learned(result: dict[str, Any]) -> str:
+        if not result["reached"]:
+            return f"not reached in {result['samples']:,}"
+        return f"{result['samples']:,} / {result['episodes']:,} / {result['seconds']:.2f}"
+
+    for i, row in enumerate(rows):
+        cells = [row["map"], f"{row['build_s']:.2f}", *(learned(row[k]) for k in learners)]
+        cells += [f"{agents[a]['per_map'][i]['duration_ratio']:.4f}" for a in labels]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", type=Path, default=Path("configs/deep_building.yaml"))
     parser.add_argument("--run", nargs="*", default=[], metavar="LABEL=RUN_DIR")
     parser.add_argument("--train", type=Path, default=None, metavar="DIR")
     parser.add_argument("--out", type=Path, default=Path("results/bench/deep_building.json"))
+    parser.add_argument("--tabular-budget", type=int, default=1_000_000, help="0: no tabular")
+    parser.add_argument("--tabular-planning", type=int, default=30, help="0: one-step only")
     args = parser.parse_args()
     started = time.time()
     config = load_deep_config(args.config)
@@ -152,6 +202,10 @@ def main() -> None:
         agents[label]["wall_s"] = time.perf_counter() - begun
         print(label, agents[label]["zero_shot"], flush=True)
     text = totals(agents) + "\n" + table(infos, agents)
+    rows = []
+    if args.tabular_budget:
+        rows = tabular(maps, config, args.tabular_budget, args.tabular_planning)
+        text += "\n" + tabular_table(rows, agents)
     print(text)
     write_json(
         args.out,
@@ -160,6 +214,7 @@ def main() -> None:
             "runs": {label: str(folder) for label, folder in runs.items()},
             "maps": infos,
             "agents": agents,
+            "tabular": rows,
             "wall_s": round(time.time() - started, 1),
         },
     )
