@@ -10,7 +10,7 @@ import torch as th
 import yaml
 
 from algos.deep.policies import DeepNavExtractor
-from algos.deep.value_iteration import GraphValueIteration, dense_to_edges
+from algos.deep.value_iteration import GraphValueIteration, dense_to_edges, first_equal_rows
 from envs.deep_nav import DeepNavEnv, default_max_edges, observation_bytes
 from envs.map_styles import styled_maps
 from ugrl.deep import checkpoint as ckpt
@@ -230,6 +230,14 @@ def test_replay_samples_carry_the_edges_without_their_padding(
     full = pad_rows(edges, env.max_edges).numpy()
     for row in full:
         assert any(np.array_equal(row, o["edges"]) for o in observed)
+    # the rows' indices of their stored edge lists group them as comparing them does
+    assert sample.edge_ids is not None and sample.next_edge_ids is not None
+    ids = sample.edge_ids.numpy()
+    assert np.array_equal(full, buf.shared["edges"][ids])
+    goal = sample.observations["slots"][:, :, 8].numpy() > 0.5
+    by_id = first_equal_rows(edges.numpy(), goal, ids)
+    assert np.array_equal(by_id, first_equal_rows(edges.numpy(), goal))
+    assert len(set(by_id.tolist())) == 2
     data = CommandDataset()
     data.add(observed[1], int(np.flatnonzero(observed[1]["action_mask"])[0]), +1)
     rows = data.rows_of(sample.observations)

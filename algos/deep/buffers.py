@@ -24,13 +24,13 @@ that is copied, concatenated and searched moves the options, not ``max_edges`` r
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer
-from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+from stable_baselines3.common.type_aliases import TensorDict
 from stable_baselines3.common.vec_env import VecNormalize
 
 SHARED_KEYS: tuple[str, ...] = ("edges",)
@@ -51,6 +51,24 @@ def pad_rows(values: th.Tensor, rows: int) -> th.Tensor:
         return values
     tail = values.new_zeros((values.shape[0], rows - values.shape[1], *values.shape[2:]))
     return th.cat([values, tail], dim=1)
+
+
+class SMDPReplayBufferSamples(NamedTuple):
+    """SB3's ``DictReplayBufferSamples`` (the same fields, in its order), and the sampled
+    rows' indices of their edge lists in ``SMDPReplayBuffer.shared["edges"]``: rows with one
+    index hold one edge list, so the prior finds the rows of one map without reading them
+    (:func:`algos.deep.value_iteration.first_equal_rows`)."""
+
+    observations: TensorDict
+    actions: th.Tensor
+    next_observations: TensorDict
+    dones: th.Tensor
+    rewards: th.Tensor
+    discounts: th.Tensor | None = None
+    edge_ids: th.Tensor | None = None
+    """``(batch,)`` of ``observations["edges"]``; ``None`` without a sparse graph."""
+    next_edge_ids: th.Tensor | None = None
+    """``(batch,)`` of ``next_observations["edges"]``."""
 
 
 class SMDPReplayBuffer(DictReplayBuffer):
@@ -184,13 +202,16 @@ class SMDPReplayBuffer(DictReplayBuffer):
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
-    ) -> DictReplayBufferSamples:
+    ) -> SMDPReplayBufferSamples:
         # SB3's buffers draw from the global generator, seeded by set_random_seed
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002
-        values = self._values(
-            {k: o[batch_inds, env_indices, :] for k, o in self.observations.items()},
-            {k: o[batch_inds, env_indices, :] for k, o in self.next_observations.items()},
-        )
+        stored = {k: o[batch_inds, env_indices, :] for k, o in self.observations.items()}
+        next_stored = {k: o[batch_inds, env_indices, :] for k, o in self.next_observations.items()}
+        ids = [
+            None if "edges" not in self.shared else th.as_tensor(s["edges"][:, 0], dtype=th.int64)
+            for s in (stored, next_stored)
+        ]
+        values = self._values(stored, next_stored)
         obs_, next_obs_ = (self._normalize_obs(v, env) for v in values)
         assert isinstance(obs_, dict) and isinstance(next_obs_, dict)
         discounts = self.gamma ** self.durations[batch_inds, env_indices].astype(np.float64)
@@ -204,11 +225,13 @@ class SMDPReplayBuffer(DictReplayBuffer):
             id(o): th.as_tensor(o, device=self.device)
             for o in (*obs_.values(), *next_obs_.values())
         }
-        return DictReplayBufferSamples(
+        return SMDPReplayBufferSamples(
             observations={key: tensors[id(o)] for key, o in obs_.items()},
             actions=self.to_torch(self.actions[batch_inds, env_indices]),
             next_observations={key: tensors[id(o)] for key, o in next_obs_.items()},
             dones=self.to_torch(dones).reshape(-1, 1),
             rewards=self.to_torch(discounts * raw_reward),
             discounts=self.to_torch(discounts),
+            edge_ids=ids[0],
+            next_edge_ids=ids[1],
         )

@@ -510,8 +510,13 @@ class SlotQNetwork(BasePolicy):
                 nn.init.zeros_(last.weight)
                 nn.init.zeros_(last.bias)
 
-    def q_values(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
-        """Masked ``(Q_T, Q_C)``, each ``(batch, n_actions)``."""
+    def q_values(
+        self, obs: PyTorchObs, same: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Masked ``(Q_T, Q_C)``, each ``(batch, n_actions)``; ``same``: the rows' edge-list
+        ids where known (a replay sample's ``edge_ids``,
+        :class:`algos.deep.buffers.SMDPReplayBufferSamples`), so that the prior finds the
+        rows of one map without comparing them."""
         encoder = self.features_extractor
         assert isinstance(obs, dict)
         if isinstance(encoder, DeepNavExtractor):
@@ -529,7 +534,7 @@ class SlotQNetwork(BasePolicy):
             # values far from the goal are small, where an additive error would reorder them
             edges = self.edge_model
             durations = None if edges is None else edges.durations(obs, self.prior)
-            prior = self.prior(obs, durations)
+            prior = self.prior(obs, durations, same)
             q_task, q_comp = prior * th.exp(q_task), prior * th.exp(q_comp)
         return apply_mask(q_task, mask), apply_mask(q_comp, mask)
 

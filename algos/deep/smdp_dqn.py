@@ -267,7 +267,9 @@ class SMDPDQN(DQN):
             # one target-network pass over s and s' (the bounds need Q_T^-(s), the backups s')
             obs, next_obs = replay_data.observations, replay_data.next_observations
             both = {key: th.cat([obs[key], next_obs[key]]) for key in obs}
-            all_task, all_comp = self.q_net_target.q_values(both)
+            now, then = (getattr(replay_data, k, None) for k in ("edge_ids", "next_edge_ids"))
+            same = None if now is None or then is None else th.cat([now, then])
+            all_task, all_comp = self.q_net_target.q_values(both, same)
             n = replay_data.rewards.shape[0]
             next_task, next_comp = all_task[n:], all_comp[n:]
             boot = (1 - replay_data.dones) * discounts
@@ -291,7 +293,8 @@ class SMDPDQN(DQN):
                 # the first batch's states teach the reward net where no command was given
                 reward_loss = self.fit_user_reward(visited=replay_data.observations)
             targets = self.compute_targets(replay_data)
-            q_task, q_comp = self.q_net.q_values(replay_data.observations)
+            same = getattr(replay_data, "edge_ids", None)  # an SMDPReplayBuffer's sample
+            q_task, q_comp = self.q_net.q_values(replay_data.observations, same)
             actions = replay_data.actions.long()
             loss_task = F.smooth_l1_loss(th.gather(q_task, 1, actions), targets.target_task)
             loss_comp = F.smooth_l1_loss(th.gather(q_comp, 1, actions), targets.target_comp)

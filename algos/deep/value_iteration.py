@@ -218,12 +218,21 @@ def _edge_rows(
     return most
 
 
-def first_equal_rows(edges: np.ndarray, goal: np.ndarray) -> np.ndarray:
+def first_equal_rows(
+    edges: np.ndarray, goal: np.ndarray, same: np.ndarray | None = None
+) -> np.ndarray:
     """For each batch row, the first row with the same goal and edges (itself if none before
     it): the states of one map share both, so a batch needs one search per map in it. Rows
     are bucketed by goal, then compared whole (a read of the row, several times cheaper than
-    a search)."""
+    a search); with ``same`` (``(batch,)`` ids, one id for rows of one edge list and
+    another for every other: a replay sample's indices of its stored edge lists,
+    ``SMDPReplayBuffer``), by goal and id, without reading the rows."""
     first = np.arange(len(edges))
+    if same is not None:
+        seen: dict[tuple[bytes, int], int] = {}
+        for b in range(len(edges)):
+            first[b] = seen.setdefault((goal[b].tobytes(), int(same[b])), b)
+        return first
     buckets: dict[bytes, list[int]] = {}
     for b in range(len(edges)):
         bucket = buckets.setdefault(goal[b].tobytes(), [])
@@ -253,7 +262,10 @@ def dense_to_edges(graph: th.Tensor, n_primitives: int) -> th.Tensor:
 
 
 def edge_shortest_codes(
-    edges: th.Tensor, goal: th.Tensor, max_rounds: int | None = None
+    edges: th.Tensor,
+    goal: th.Tensor,
+    max_rounds: int | None = None,
+    same: th.Tensor | None = None,
 ) -> ShortestCodes:
     """Shortest route to the goal from every slot over option edge lists, in duration codes.
 
@@ -263,7 +275,8 @@ def edge_shortest_codes(
     Dijkstra (``O(E log K)`` a row)
     gives the fixed point, and a cap ``max_rounds = r`` below ``K - 1`` runs ``r`` synchronous
     Bellman-Ford rounds over the edges (``O(r E)``), keeping the routes of at most ``r``
-    options, as ``r`` rounds of value iteration do.
+    options, as ``r`` rounds of value iteration do. ``same``: the rows' edge-list ids, as
+    :func:`first_equal_rows` takes them.
     """
     b, k = goal.shape
     rows = np.ascontiguousarray(edges.detach().to(device="cpu", dtype=th.int16).numpy())
@@ -271,7 +284,8 @@ def edge_shortest_codes(
     out = np.empty((b, k), dtype=np.float32)
     rounds = k - 1 if max_rounds is None else max_rounds
     rows = rows.reshape(b, -1, len(EDGE_COLUMNS))
-    used = _shortest(rows, targets, first_equal_rows(rows, targets), rounds, out)
+    ids = None if same is None else same.detach().cpu().numpy()
+    used = _shortest(rows, targets, first_equal_rows(rows, targets, ids), rounds, out)
     return ShortestCodes(th.from_numpy(out).to(goal.device), int(used))
 
 
@@ -386,7 +400,11 @@ class GraphValueIteration(nn.Module):
         """Rounds the last forward pass needed to reach the fixed point (diagnostics)."""
 
     def log_values(
-        self, edges: th.Tensor | None, goal: th.Tensor, durations: th.Tensor | None = None
+        self,
+        edges: th.Tensor | None,
+        goal: th.Tensor,
+        durations: th.Tensor | None = None,
+        same: th.Tensor | None = None,
     ) -> th.Tensor:
         """``log V`` of every slot, ``(batch, K)``, iterated to the fixed point, over option
         edge lists ``(batch, E, 5)`` (:func:`option_edges` of an observation).
@@ -394,7 +412,8 @@ class GraphValueIteration(nn.Module):
         ``durations``: normalised edge durations that replace the edges' (``inf`` where no
         edge), from a learned per-edge correction: ``(batch, K, K, P)`` per slot pair
         (:func:`shortest_float`; ``edges`` is then not read), or ``(batch, E)`` per option of
-        ``edges`` (:func:`edge_shortest_float`); ``None``: the edges' own codes.
+        ``edges`` (:func:`edge_shortest_float`); ``None``: the edges' own codes. ``same``:
+        the rows' edge-list ids (:func:`first_equal_rows`), where known.
 
         ``rate`` is one scalar, so the best route of the log-space Bellman-Ford is the
         shortest one and ``log V = -rate * d(route)``: the shortest durations are found once,
@@ -413,7 +432,7 @@ class GraphValueIteration(nn.Module):
             shortest = th.where(reachable, shortest, th.zeros_like(shortest))
         else:
             assert edges is not None, "log_values needs edges or durations"
-            codes = edge_shortest_codes(edges, goal, self.max_rounds)
+            codes = edge_shortest_codes(edges, goal, self.max_rounds, same)
             self.rounds_used = codes.rounds
             reachable = codes.durations < float(NO_ROUTE)
             shortest = codes.durations * GRAPH_SCALE
@@ -428,17 +447,21 @@ class GraphValueIteration(nn.Module):
         return dense_to_edges(observations["graph"], self.n_primitives)
 
     def forward(
-        self, observations: dict[str, th.Tensor], durations: th.Tensor | None = None
+        self,
+        observations: dict[str, th.Tensor],
+        durations: th.Tensor | None = None,
+        same: th.Tensor | None = None,
     ) -> th.Tensor:
-        """``Q_prior`` of the robot's options; ``durations`` as in :meth:`log_values` (the
-        robot's own options then take theirs from its row, where ``inf`` is no option)."""
+        """``Q_prior`` of the robot's options; ``durations`` and ``same`` as in
+        :meth:`log_values` (the robot's own options then take theirs from its row, where
+        ``inf`` is no option)."""
         slots = observations["slots"]
         goal = slots[:, :, 8] > 0.5
         per_option = durations is not None and durations.dim() == 2
         edges = (
             None if durations is not None and not per_option else self.option_edges(observations)
         )
-        values = self.log_values(edges, goal, durations)  # (B, K)
+        values = self.log_values(edges, goal, durations, same)  # (B, K)
         p = self.n_primitives
         # the robot's own options (slot features: from the robot's via point), full precision
         applicable = slots[:, :, 10 : 10 + p] > 0.5  # (B, K, P): option p -> k
