@@ -23,6 +23,7 @@ from ugrl.tune_peers import (
     score,
     tune_method,
     tune_peers,
+    with_overrides,
     with_params,
 )
 
@@ -139,3 +140,24 @@ def test_tune_peers_reports_default_and_tuned_rows(tmp_path: Path) -> None:
     assert [p["tamer_decay"] for p in sweep] == pytest.approx([0.98, 0.98995, 0.9999])
     assert all(0 <= p["loops"] <= 1 and 0 <= p["adherence"] <= 1 for p in sweep)
     assert "| tamer: tamer_decay |" in text
+
+
+def test_deep_study_reloads_with_the_same_best_parameters(tmp_path: Path) -> None:
+    config = with_overrides(
+        load_yaml_model(config_path("tune_deep_peers.yaml"), TunePeersConfig),
+        tuning_seeds=1,
+        tuning_episodes=4,
+        tuning_command_episodes=2,
+        tuning_users=["adversarial"],
+    )
+    storage = f"sqlite:///{tmp_path / 'deep.db'}"
+    study = tune_method(config, "deep_advise", 2, storage)
+    assert len(study.trials) == 2 and study.trials[0].params == defaults(config, "deep_advise")
+    assert {"advise_consistency", "deep_advise_temperature"} == set(study.trials[1].params)
+    best = best_params(study)
+    reloaded = load_study(storage, "tune-deep-peers-deep_advise", 0)
+    assert best_params(reloaded) == best and reloaded.best_value == study.best_value
+    assert len(tune_method(config, "deep_advise", 2, storage).trials) == 2  # no new trial
+    fresh = tune_method(config, "deep_advise", 2, f"sqlite:///{tmp_path / 'fresh.db'}")
+    assert [t.value for t in fresh.trials] == [t.value for t in study.trials]  # seeded runs
+    assert best_params(fresh) == best

@@ -17,10 +17,11 @@ included:
 3. The tuning maps and seeds must be disjoint from the evaluation ones (``maps``, ``seeds``
    from ``seed_offset``): a config where they overlap is refused, naming them.
 4. Every method is then run on the evaluation grid twice, with its defaults and with its
-   tuned parameters; ``report.md`` has both rows (``<method>@tuned``), the tuned parameters,
-   and for TAMER and dynamic advice the trade-off over their tuned parameter (loops and
-   adherence over the tuned parameter, swept with the others at their tuned values, beside
-   every trial: ``tradeoff.png``); ``metrics.json`` the same numbers.
+   tuned parameters (once where its best trial is its default: the runs are seeded, so its
+   tuned rows are its default rows); ``report.md`` has both rows (``<method>@tuned``), the
+   tuned parameters, and for TAMER and dynamic advice the trade-off over their tuned
+   parameter (loops and adherence over the tuned parameter, swept with the others at their
+   tuned values, beside every trial: ``tradeoff.png``); ``metrics.json`` the same numbers.
 
 Studies are stored (``--storage``, default ``sqlite:///DIR/studies.db``), one per method, so
 a rerun loads them, runs only the missing trials and yields the same best parameters.
@@ -73,6 +74,10 @@ _TAMER = (
     Param("tamer_weight", 0.01, 10.0, log=True),
     Param("tamer_credit_window", 0.5, 3.0),
 )
+_DEEP_IMITATION = (
+    Param("deep_imitation_temperature", 1e-4, 1.0, log=True),
+    Param("deep_imitation_learning_rate", 1e-3, 1e-1, log=True),
+)
 SPACES: dict[str, tuple[Param, ...]] = {
     "ours": (*_OURS, Param("horizon", choices=("learned", "states"), section="user_reward")),
     "ours_exact_h": _OURS,
@@ -97,20 +102,18 @@ SPACES: dict[str, tuple[Param, ...]] = {
     ),
     "deep_ours": _OURS,
     "deep_unbounded": (Param("unbounded_beta", 0.01, 10.0, log=True),),
-    "deep_tamer": _TAMER[:2],
+    "deep_tamer": (*_TAMER, Param("deep_tamer_learning_rate", 1e-4, 1e-2, log=True)),
     "deep_advise": (
         Param("advise_consistency", 0.55, 0.99),
         Param("deep_advise_temperature", 1e-4, 1.0, log=True),
     ),
     "deep_coach": (
         Param("deep_coach_temperature", 1e-4, 1.0, log=True),
+        Param("deep_coach_learning_rate", 1e-2, 1.0, log=True),
         Param("deep_coach_entropy", 0.0, 0.1),
     ),
-    "deep_hg_dagger": (Param("deep_imitation_temperature", 1e-4, 1.0, log=True),),
-    "deep_iwr": (
-        Param("iwr_share", 0.05, 1.0),
-        Param("deep_imitation_temperature", 1e-4, 1.0, log=True),
-    ),
+    "deep_hg_dagger": _DEEP_IMITATION,
+    "deep_iwr": (Param("iwr_share", 0.05, 1.0), *_DEEP_IMITATION),
 }
 """Each method's own hyperparameters and their ranges (``docs/evaluation.md``)."""
 USER_REWARD_KEYS = frozenset(
@@ -435,12 +438,17 @@ def tune_peers(config: TunePeersConfig, trials: int, out: Path, storage: str | N
     default_runs = run_grid(evaluation)
     tuned_runs: list[dict[str, Any]] = []
     for method, study in studies.items():
-        for record in run_grid(
-            with_params(evaluation, best_params(study)).model_copy(update={"methods": [method]})
-        ):
-            tuned_runs.append(
-                record | {"method": method + TUNED, "title": method_title(method) + ", tuned"}
-            )
+        tuned = best_params(study)
+        # the runs are seeded: a method whose best trial is its default has its default runs
+        records = (
+            [r for r in default_runs if r["method"] == method]
+            if tuned == defaults(evaluation, method)
+            else run_grid(with_params(evaluation, tuned).model_copy(update={"methods": [method]}))
+        )
+        tuned_runs += [
+            r | {"method": method + TUNED, "title": method_title(method) + ", tuned"}
+            for r in records
+        ]
     wall = time.perf_counter() - started
     command = "ugrl " + " ".join(sys.argv[1:])
     grid_report = write_report(evaluation, default_runs + tuned_runs, out, wall, command)
