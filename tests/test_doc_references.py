@@ -90,6 +90,27 @@ def test_every_backticked_python_path_exists() -> None:
     assert not missing, "\n".join(missing)
 
 
+def test_every_peer_learner_is_referenced_in_the_equation_tables() -> None:
+    """Each learner class of the peers, tabular (``algos/peers/``) and deep
+    (``algos/deep/peers.py``), is named in ``docs/evaluation.md`` by a reference to it or to
+    one of its methods: a new peer cannot join without its equations' lines."""
+    named = {
+        (match[1], match[2].split(".")[0])
+        for where, match in references(SYMBOL_REF)
+        if where.startswith("evaluation.md:")
+    }
+    modules = [ROOT / "algos/deep/peers.py", *sorted((ROOT / "algos/peers").glob("*.py"))]
+    learners = [
+        (path.relative_to(ROOT).as_posix(), name)
+        for path in modules
+        for name, node in definitions(path).items()
+        if isinstance(node, ast.ClassDef) and "." not in name and name.endswith("Learner")
+    ]
+    assert ("algos/deep/peers.py", "DeepIWRLearner") in learners  # the scan finds them
+    missing = [f"{path}::{name}" for path, name in learners if (path, name) not in named]
+    assert not missing, "not referenced in docs/evaluation.md: " + ", ".join(missing)
+
+
 @pytest.mark.parametrize(
     ("text", "problem"),
     [
