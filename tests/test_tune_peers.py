@@ -14,6 +14,7 @@ from tests.conftest import config_path
 from ugrl.cli import main
 from ugrl.config import ConfigError, load_yaml_model
 from ugrl.deep.tune import load_study
+from ugrl.evaluation.schema import DEEP_METHODS
 from ugrl.tune_peers import (
     SPACES,
     TunePeersConfig,
@@ -75,9 +76,12 @@ def test_overlapping_maps_and_seeds_are_refused_by_name(
     assert "evaluation seeds 0..100 share 100" in capsys.readouterr().err
 
 
-def test_every_method_of_the_grid_has_a_search_space() -> None:
-    config = load_yaml_model(config_path("tune_peers.yaml"), TunePeersConfig)
+@pytest.mark.parametrize("name", ["tune_peers.yaml", "tune_deep_peers.yaml"])
+def test_every_method_of_the_grid_has_a_search_space(name: str) -> None:
+    config = load_yaml_model(config_path(name), TunePeersConfig)
     assert set(config.methods) <= set(SPACES)
+    deep = [m for m in config.methods if m in DEEP_METHODS]
+    assert not deep or deep == list(DEEP_METHODS)  # the deep study: every deep method
     assert not {m.label for m in config.maps} & {m.label for m in config.tuning.maps}
     assert config.seeds >= 10
 
