@@ -144,6 +144,11 @@ def test_tune_peers_reports_default_and_tuned_rows(tmp_path: Path) -> None:
     assert [p["tamer_decay"] for p in sweep] == pytest.approx([0.98, 0.98995, 0.9999])
     assert all(0 <= p["loops"] <= 1 and 0 <= p["adherence"] <= 1 for p in sweep)
     assert "| tamer: tamer_decay |" in text
+    runs = json.loads((tmp_path / "out" / "results.json").read_text())["runs"]
+    assert {r["method"] for r in runs} == {"ours", "tamer", "ours@tuned", "tamer@tuned"}
+    helpful = [r["commands"] for r in runs if r["method"] == "ours" and r["user"] == "helpful"]
+    assert ours["default_rows"]["helpful"]["commands"] == pytest.approx(sum(helpful) / len(helpful))
+    assert "commands default | tuned |" in text
 
 
 def test_deep_study_reloads_with_the_same_best_parameters(tmp_path: Path) -> None:

@@ -21,7 +21,8 @@ included:
    tuned rows are its default rows); ``report.md`` has both rows (``<method>@tuned``), the
    tuned parameters, and for TAMER and dynamic advice the trade-off over their tuned
    parameter (loops and adherence over the tuned parameter, swept with the others at their
-   tuned values, beside every trial: ``tradeoff.png``); ``metrics.json`` the same numbers.
+   tuned values, beside every trial: ``tradeoff.png``); ``metrics.json`` the same numbers,
+   ``results.json`` every run's record.
 
 Studies are stored (``--storage``, default ``sqlite:///DIR/studies.db``), one per method, so
 a rerun loads them, runs only the missing trials and yields the same best parameters.
@@ -46,6 +47,7 @@ from ugrl.deep.tune import _optuna, load_study
 from ugrl.evaluation.report import write_report
 from ugrl.evaluation.runs import run_grid
 from ugrl.evaluation.schema import EvalConfig, MapSpec, UserName, method_title
+from ugrl.evaluation.statistics import mean_ci
 from ugrl.experiments.common import save_figure, write_json, write_text
 
 TUNED = "@tuned"
@@ -318,18 +320,20 @@ def best_params(study: Any) -> dict[str, Any]:
 
 
 def _row(runs: Sequence[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
-    """Per user: mean value kept, share of looping seeds, adherence and commands."""
+    """Per user: value kept, share of looping seeds and commands received (each a mean with
+    its 95% Student-t half-width ``<key>_ci`` over the runs: maps x seeds), adherence and
+    the final ``H``."""
     out: dict[str, dict[str, float | None]] = {}
     for user in dict.fromkeys(r["user"] for r in runs):
         mine = [r for r in runs if r["user"] == user]
         adherence = [r["adherence"] for r in mine if r["adherence"] is not None]
-        out[user] = {
-            "value": float(np.mean([r["value"] for r in mine])),
-            "loops": float(np.mean([r["loops"] for r in mine])),
+        row: dict[str, float | None] = {
             "adherence": float(np.mean(adherence)) if adherence else None,
-            "commands": float(np.mean([r["commands"] for r in mine])),
             "horizon": float(np.mean([r["horizon"] for r in mine])),
         }
+        for key in ("value", "loops", "commands"):
+            row[key], row[f"{key}_ci"] = mean_ci([float(r[key]) for r in mine])
+        out[user] = row
     return out
 
 
@@ -400,6 +404,13 @@ def plot_tradeoffs(
 
 def _cell(value: float | None, digits: int = 3) -> str:
     return "-" if value is None or math.isnan(value) else f"{value:.{digits}f}"
+
+
+def _ci(row: dict[str, float | None], key: str, digits: int) -> str:
+    """``mean ± half-width`` of ``row[key]`` (the mean alone where the half-width is nan)."""
+    half = row[f"{key}_ci"]
+    mean = _cell(row[key], digits)
+    return mean if half is None or math.isnan(half) else f"{mean} ± {half:.{digits}f}"
 
 
 def with_overrides(config: TunePeersConfig, **overrides: Any) -> TunePeersConfig:
@@ -485,6 +496,7 @@ def tune_peers(config: TunePeersConfig, trials: int, out: Path, storage: str | N
         },
     }
     write_json(out / "metrics.json", metrics)
+    write_json(out / "results.json", {"wall_s": wall, "runs": default_runs + tuned_runs})
     lines = [
         "# Every method tuned by one protocol",
         "",
@@ -513,18 +525,22 @@ def tune_peers(config: TunePeersConfig, trials: int, out: Path, storage: str | N
         "",
         "## Default and tuned on the evaluation grid (means over maps and seeds)",
         "",
+        "Value kept, loops (share of runs whose final policy loops) and commands received: "
+        "mean ± 95% Student-t half-width over the runs (maps x seeds).",
+        "",
         "| method | user | value kept default | tuned | loops default | tuned "
-        "| adherence default | tuned | H (final) default | tuned |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| adherence default | tuned | commands default | tuned | H (final) default | tuned |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for m, entry in metrics["methods"].items():
         for user, d in entry["default_rows"].items():
             t = entry["tuned_rows"][user]
             h = (d["horizon"], t["horizon"]) if m in OURS else (None, None)
             lines.append(
-                f"| {m} | {user} | {_cell(d['value'])} | {_cell(t['value'])} "
-                f"| {_cell(d['loops'], 2)} | {_cell(t['loops'], 2)} "
+                f"| {m} | {user} | {_ci(d, 'value', 3)} | {_ci(t, 'value', 3)} "
+                f"| {_ci(d, 'loops', 2)} | {_ci(t, 'loops', 2)} "
                 f"| {_cell(d['adherence'], 2)} | {_cell(t['adherence'], 2)} "
+                f"| {_ci(d, 'commands', 0)} | {_ci(t, 'commands', 0)} "
                 f"| {_cell(h[0], 1)} | {_cell(h[1], 1)} |"
             )
     if has_plot:
