@@ -1,9 +1,9 @@
 # The deep methods under the tuning protocol of configs/tune_peers.yaml (ugrl tune-peers
 # CONFIG --trials N --out DIR; docs/evaluation.md, "Tuning every method"): the same objective,
 # the same trial count for every method, tuning maps and seeds disjoint from the evaluation
-# ones. Sized for 2 cores: small hand-made maps (9 via points), short runs, every deep method
-# from scratch (no deep_pretrained), as configs/eval_deep_imitation.yaml. Findings:
-# docs/results/tune_deep_peers.md.
+# ones. Sized for 2 shared cores: small hand-made maps (9 via points), one map to tune on and
+# one to evaluate on, short runs, every deep method from scratch (no deep_pretrained), as
+# configs/eval_deep_imitation.yaml. Findings and wall time: docs/results/tune_deep_peers.md.
 tuning:
   maps:                  # the tuning map: not an evaluation map
     - label: u_turn
@@ -27,11 +27,9 @@ backend: local
 methods: [deep_ours, deep_unbounded, deep_tamer, deep_advise, deep_coach, deep_hg_dagger,
   deep_iwr]
 users: [helpful, adversarial, conflicting, loop]
-maps:                    # evaluation maps
+maps:                    # the evaluation map
   - label: loop_divider
     map: {path: envs/maps/handmade/loop_divider.txt}
-  - label: open_hall
-    map: {path: envs/maps/handmade/open_hall.txt}
 env:
   clearance: 1.0
   option_range: 30.0
