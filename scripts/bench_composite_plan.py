@@ -23,9 +23,7 @@ from ugrl.evaluation.schema import EvalConfig, load_eval_config
 
 def with_composite(config: EvalConfig, composite: str) -> EvalConfig:
     deep = config.learner.deep.model_copy(update={"composite": composite})
-    return config.model_copy(
-        update={"learner": config.learner.model_copy(update={"deep": deep})}
-    )
+    return config.model_copy(update={"learner": config.learner.model_copy(update={"deep": deep})})
 
 
 def summary(runs: list[dict[str, Any]]) -> str:
