@@ -24,6 +24,9 @@ user_reward: {beta: 1.0, lam: 0.5, kappa: 0.6, horizon: auto, bounded: true}
 user: {kind: prefer_primitive, dislike: line}
 transfer:
   episodes_per_map: 15
+  tabular_practice_episodes: 2000   # a fresh table learns the task first (its Q_T is exact
+                                    # on every map and seed by 1500: docs/results/transfer.md)
+  tabular_settle_episodes: 200      # then its Q_C settles on the commands, no user
   maps:                   # hand-made (drawn without the generator) and generated, mixed
     - {path: envs/maps/handmade/cave.txt}
     - {generate: {size: 28, seed: 3}}
@@ -41,3 +44,10 @@ transfer:
     - {path: envs/maps/handmade/u_turn.txt}
     - {generate: {size: 30, seed: 11}}
     - {generate: {size: 34, seed: 13}}
+  zero_shot_family:       # another family: the style generator, styles no map above has
+                          # (scripts/held_out_maps.py)
+    - {path: envs/maps/styled/blocks.txt}
+    - {path: envs/maps/styled/serpentine.txt}
+    - {path: envs/maps/styled/ring.txt}
+    - {path: envs/maps/styled/cave_walk.txt}
+    - {path: envs/maps/styled/spiral.txt}

@@ -23,6 +23,9 @@ user_reward: {beta: 1.0, lam: 0.5, kappa: 0.6, horizon: auto, bounded: true}
 user: {kind: avoid_zone}
 transfer:
   episodes_per_map: 15
+  tabular_practice_episodes: 2000   # a fresh table learns the task first (its Q_T is exact
+                                    # on every map and seed by 1500: docs/results/transfer.md)
+  tabular_settle_episodes: 200      # then its Q_C settles on the commands, no user
   maps:
     - {path: envs/maps/zoned/cave.txt}
     - {path: envs/maps/zoned/courtyard.txt}
@@ -40,3 +43,10 @@ transfer:
     - {path: envs/maps/zoned/u_turn.txt}
     - {path: envs/maps/zoned/spiral.txt}
     - {path: envs/maps/zoned/loop_divider.txt}
+  zero_shot_family:       # another family: the style generator, styles no map above has
+                          # (scripts/held_out_maps.py)
+    - {path: envs/maps/zoned_styled/blocks.txt}
+    - {path: envs/maps/zoned_styled/serpentine.txt}
+    - {path: envs/maps/zoned_styled/ring.txt}
+    - {path: envs/maps/zoned_styled/cave_walk.txt}
+    - {path: envs/maps/zoned_styled/spiral.txt}

@@ -3,8 +3,12 @@ side for the tabular and the deep learner, into ``docs/results/transfer.md``.
 
 Each (rule, seed) is one ``ugrl transfer`` run of ``configs/transfer.yaml`` with that user
 (its ``metrics.json`` under ``--runs``). The report gives, per learner, the interventions on
-each map of the sequence, the ``disliked`` share beside its ceiling, and on the zero-shot
-maps the share after the sequence beside the same learner with no user at all.
+each map of the sequence, the ``disliked`` share beside its ceiling, and on each held-out set
+(``zero_shot_maps``, ``zero_shot_family``) the share after the sequence beside the same
+learner never guided and the deep agent's planner prior alone; then the loops and the worst
+value kept over every map, start and seed (the tabular learner's also right after the user,
+before it settled) and the deep learner's interventions on maps 6-10 against map 1's and the
+tabular learner's.
 
 Example: ``python scripts/bench_transfer.py --rules prefer_primitive keep_clear --seeds 0 1``
 """
@@ -12,6 +16,7 @@ Example: ``python scripts/bench_transfer.py --rules prefer_primitive keep_clear 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -22,7 +27,7 @@ from pydantic import TypeAdapter
 from ugrl.config import GuidedUserConfig
 from ugrl.config_checks import load_config
 from ugrl.experiments.common import write_text
-from ugrl.experiments.transfer import run_transfer
+from ugrl.experiments.transfer import ZERO_SHOT_SETS, run_transfer
 
 USERS: dict[str, dict[str, Any]] = {
     "prefer_primitive": {"kind": "prefer_primitive", "dislike": "line"},
@@ -51,14 +56,18 @@ def main() -> None:
     parser.add_argument("--learners", nargs="+", default=["tabular", "deep"])
     parser.add_argument("--runs", type=Path, default=Path("results/transfer"))
     parser.add_argument("--out", type=Path, default=Path("docs/results/transfer.md"))
+    parser.add_argument(
+        "--refit-unwatched",
+        action="store_true",
+        help="ablation: refit the reward network on maps no user watches too",
+    )
     args = parser.parse_args()
     started = time.perf_counter()
     lines = [
         "# Guidance that carries over (`ugrl transfer`)",
         "",
-        f"`python scripts/bench_transfer.py --rules {' '.join(args.rules)} --seeds "
-        f"{' '.join(map(str, args.seeds))}` on `{args.config}` (`avoid_zone`: "
-        f"`{CONFIGS['avoid_zone']}`; runs under `{args.runs}/`).",
+        f"`nice -n 19 python scripts/bench_transfer.py {' '.join(sys.argv[1:])}` on "
+        f"`{args.config}` (`avoid_zone`: `{CONFIGS['avoid_zone']}`; runs under `{args.runs}/`).",
         "",
     ]
     for rule in args.rules:
@@ -67,7 +76,8 @@ def main() -> None:
         for seed in args.seeds:
             user = TypeAdapter(GuidedUserConfig).validate_python(USERS[rule])
             config = base.model_copy(update={"seed": seed, "user": user})
-            per_seed.append(run_transfer(config, args.runs / f"{rule}-seed{seed}", args.learners))
+            run = args.runs / f"{rule}-seed{seed}{'-refit' if args.refit_unwatched else ''}"
+            per_seed.append(run_transfer(config, run, args.learners, args.refit_unwatched))
         lines += _rule_section(rule, USERS[rule], per_seed, args.learners, args.seeds)
     lines.insert(3, f"({time.perf_counter() - started:.0f} s on 2 shared cores.)")
     write_text(args.out, "\n".join(lines) + "\n")
@@ -106,51 +116,98 @@ def _rule_section(
             + " | ".join(f"{means[k]['disliked'][i]:.2f}" for k in learners)
             + f" | {means[learners[0]]['disliked_ceiling'][i]:.2f} |"
         )
-    lines += [
-        "",
-        "Zero-shot maps (no user): `disliked` after the sequence / with no user ever, and the "
-        "ceiling:",
-        "",
-    ]
-    lines += [
-        "| map | "
-        + " | ".join(f"{k} after / untrained" for k in learners)
-        + " | ceiling | value kept (worst) |",
-        "|---|" + "---|" * (len(learners) + 2),
-    ]
-    zero = first["zero_shot"]
-    for i, row in enumerate(zero):
-        cells = []
-        kept = []
-        for k in learners:
-            after = np.mean([run["learners"][k]["zero_shot"][i]["disliked"] for run in runs])
-            before = np.mean([run["learners"][k]["untrained"][i]["disliked"] for run in runs])
-            kept.append(min(run["learners"][k]["zero_shot"][i]["value_kept"] for run in runs))
-            cells.append(f"{after:.2f} / {before:.2f}")
-        lines.append(
-            f"| {row['map']} | "
-            + " | ".join(cells)
-            + f" | {row['disliked_ceiling']:.2f} | "
-            + ", ".join(f"{k} {v:.3f}" for k, v in zip(learners, kept, strict=True))
-            + " |"
-        )
+    for part, title in (
+        ("zero_shot", "Zero-shot maps (`transfer.zero_shot_maps`: hand-made and room generator)"),
+        ("zero_shot_family", "Zero-shot maps of another family (`transfer.zero_shot_family`)"),
+    ):
+        if first.get(part):
+            lines += _zero_shot_table(part, title, runs, learners)
 
-    def every(kind: str, key: str) -> list[float]:
-        """``key`` of every guided and zero-shot map of every seed."""
-        parts = ("per_map", "zero_shot")
-        return [r[key] for run in runs for part in parts for r in run["learners"][kind][part]]
+    def every(kind: str, key: str, after_user: bool = False) -> list[float]:
+        """``key`` of every guided and zero-shot map of every seed (``after_user``: of the
+        tabular row measured before it settled)."""
+        rows = [
+            r
+            for run in runs
+            for part in ("per_map", *ZERO_SHOT_SETS)
+            for r in run["learners"][kind].get(part, [])
+        ]
+        return [(r["after_user"] if after_user else r)[key] for r in rows]
 
     loops = {k: sum(every(k, "loops")) for k in learners}
     worst = {k: min(every(k, "value_kept")) for k in learners}
     lines += [
         "",
-        "Loops over every map and seed: "
+        "Loops over every map (guided and both zero-shot sets) and seed: "
         + ", ".join(f"{k} {v}" for k, v in loops.items())
         + "; worst value kept: "
         + ", ".join(f"{k} {v:.3f}" for k, v in worst.items())
-        + " (the guarantee: 0.167).",
-        "",
+        + " (the guarantee: 0.167). Largest `task_error` (`|Q_T - Q_T*|`): "
+        + ", ".join(f"{k} {max(every(k, 'task_error')):.3f}" for k in learners)
+        + ".",
     ]
+    if "tabular" in learners and "after_user" in runs[0]["learners"]["tabular"]["per_map"][0]:
+        lines += [
+            "",
+            "Tabular, measured right after the user's last episode, before its "
+            f"{runs[0]['tabular_settle_episodes']} settle episodes (`after_user`): "
+            f"{sum(every('tabular', 'loops', True))} loops, worst value kept "
+            f"{min(every('tabular', 'value_kept', True)):.3f}.",
+        ]
+    if "deep" in learners and "tabular" in learners and len(maps) >= 6:
+        deep, tab = means["deep"]["interventions"], means["tabular"]["interventions"]
+        late = float(np.mean(deep[5:]))
+        lines += [
+            "",
+            f"Deep interventions on maps 6-{len(maps)}: {late:.1f} a map, "
+            f"{late / max(deep[0], 1e-9):.0%} of its map 1 ({deep[0]:.1f}) and "
+            f"{late / max(float(np.mean(tab[5:])), 1e-9):.0%} of the tabular learner's on the "
+            f"same maps ({float(np.mean(tab[5:])):.1f} a map).",
+        ]
+    return [*lines, ""]
+
+
+def _zero_shot_table(
+    part: str, title: str, runs: list[dict[str, Any]], learners: list[str]
+) -> list[str]:
+    """One held-out set: per map and learner the ``disliked`` share after the sequence, the
+    same learner never guided and (deep kinds) its prior alone; the ceiling; the worst value
+    kept over the seeds."""
+    suffix = "" if part == "zero_shot" else "_family"
+    deep = [k for k in learners if k != "tabular"]
+    lines = [
+        "",
+        f"{title}, no user: `disliked` after the sequence / the same learner never guided"
+        + (" / the planner prior alone (no episode)" if deep else "")
+        + ", the ceiling, and the worst value kept and loops over the seeds:",
+        "",
+        "| map | "
+        + " | ".join(
+            f"{k} after / untrained" + (" / prior" if k != "tabular" else "") for k in learners
+        )
+        + " | ceiling | value kept (worst) | loops |",
+        "|---|" + "---|" * (len(learners) + 3),
+    ]
+    for i, row in enumerate(runs[0]["learners"][learners[0]][part]):
+        cells, kept, loops = [], [], []
+        for k in learners:
+            data = [run["learners"][k] for run in runs]
+            shares = [np.mean([d[part][i]["disliked"] for d in data])]
+            shares.append(np.mean([d[f"untrained{suffix}"][i]["disliked"] for d in data]))
+            if k != "tabular":
+                shares.append(np.mean([d[f"prior{suffix}"][i]["disliked"] for d in data]))
+            cells.append(" / ".join(f"{v:.2f}" for v in shares))
+            kept.append(min(d[part][i]["value_kept"] for d in data))
+            loops.append(sum(d[part][i]["loops"] for d in data))
+        lines.append(
+            f"| {row['map']} | "
+            + " | ".join(cells)
+            + f" | {row['disliked_ceiling']:.2f} | "
+            + ", ".join(f"{k} {v:.3f}" for k, v in zip(learners, kept, strict=True))
+            + " | "
+            + ", ".join(f"{k} {v}" for k, v in zip(learners, loops, strict=True))
+            + " |"
+        )
     return lines
 
 

@@ -42,8 +42,18 @@ CONFIG = {
     },
 }
 
-PER_MAP = {"map", "interventions", "disliked", "disliked_ceiling", "value_kept", "success", "loops"}
+PER_MAP = {
+    "map",
+    "interventions",
+    "disliked",
+    "disliked_ceiling",
+    "value_kept",
+    "success",
+    "loops",
+    "task_error",
+}
 ZERO_SHOT = PER_MAP - {"interventions"}
+FAMILY_MAP = str(Path(__file__).resolve().parents[1] / "envs" / "maps" / "styled" / "cave_walk.txt")
 
 
 @pytest.fixture(autouse=True)
@@ -64,13 +74,18 @@ def _run(tmp_path: Path, config: dict, learners: list[str]) -> dict:
 
 
 def test_every_metric_for_both_kinds_and_the_rule_carries_over(tmp_path: Path) -> None:
-    metrics = _run(tmp_path, CONFIG, ["tabular", "deep"])
+    family = {**CONFIG["transfer"], "zero_shot_family": [{"path": FAMILY_MAP}]}
+    metrics = _run(tmp_path, {**CONFIG, "transfer": family}, ["tabular", "deep"])
     for kind in ("tabular", "deep"):
         data = metrics["learners"][kind]
         assert [set(row) for row in data["per_map"]] == [PER_MAP, PER_MAP]
-        assert [set(row) for row in data["zero_shot"]] == [ZERO_SHOT]
-        assert [set(row) for row in data["untrained"]] == [ZERO_SHOT]
-        for row in data["per_map"] + data["zero_shot"]:
+        held_out = ["zero_shot", "untrained", "zero_shot_family", "untrained_family"]
+        if kind == "deep":  # the planner prior alone, beside what learning adds
+            held_out += ["prior", "prior_family"]
+        for key in held_out:
+            assert [set(row) for row in data[key]] == [ZERO_SHOT], key
+        assert data["zero_shot_family"][0]["map"] == "cave_walk-32x32-s24"
+        for row in data["per_map"] + data["zero_shot"] + data["zero_shot_family"]:
             assert row["value_kept"] >= 1 - 0.5 / 0.6 - 1e-9 or row["success"] < 1
             assert 0 <= row["disliked_ceiling"] <= 1 and 0 <= row["disliked"] <= 1
         assert sum(row["interventions"] for row in data["per_map"]) > 0
@@ -78,6 +93,57 @@ def test_every_metric_for_both_kinds_and_the_rule_carries_over(tmp_path: Path) -
     # no line option was ever discouraged on the zero-shot map: what it avoids, it carried
     assert deep["zero_shot"][0]["disliked"] <= deep["untrained"][0]["disliked"] - 0.3
     assert deep["zero_shot"][0]["loops"] == 0
+
+
+def test_a_fresh_table_practises_the_task_then_settles_on_the_commands(tmp_path: Path) -> None:
+    """With practice its Q_T is the exact one the guarantee is stated for; the row measured
+    right after the user is kept beside the settled one."""
+    transfer = {
+        **CONFIG["transfer"],
+        "tabular_practice_episodes": 600,
+        "tabular_settle_episodes": 20,
+    }
+    metrics = _run(tmp_path, {**CONFIG, "transfer": transfer}, ["tabular"])
+    data = metrics["learners"]["tabular"]
+    assert metrics["tabular_practice_episodes"] == 600
+    for row in data["per_map"] + data["zero_shot"]:
+        assert set(row["after_user"]) == {"disliked", "value_kept", "success", "loops"}
+        assert row["task_error"] < 1e-9
+        assert row["loops"] == 0 and row["value_kept"] >= 1 - 0.5 / 0.6
+    assert sum(row["interventions"] for row in data["per_map"]) > 0
+
+
+def test_no_one_watching_leaves_the_reward_network_as_it_was() -> None:
+    """On a map with no user the deep reward net is not refit (its fit would teach it a zero
+    user reward in every state the robot visits there); the critics still learn."""
+    from envs.users import NoUser
+    from ugrl.config import RunConfig
+    from ugrl.experiments.common import carry
+    from ugrl.experiments.transfer import _setup, unwatched
+
+    config = RunConfig.model_validate(CONFIG)
+    assert config.transfer is not None and config.user is not None
+    guided = _setup(config, "deep", config.transfer.maps[0], 0)
+    guided.train(config.user.build(0), range(4))
+    assert len(guided.learner.agent.commands) > 0
+
+    def held_out_weights(watched: bool) -> tuple[dict[str, th.Tensor], dict[str, th.Tensor]]:
+        setup = _setup(config, "deep", config.transfer.zero_shot_maps[0], 1)
+        carry(setup, guided)
+        if not watched:
+            unwatched(setup)
+        setup.train(NoUser(), range(4))
+        agent = setup.learner.agent
+        assert agent.num_timesteps > guided.learner.agent.num_timesteps + 10
+        return agent.reward_net.state_dict(), agent.q_net.state_dict()
+
+    before = guided.learner.agent.reward_net.state_dict()
+    reward, critic = held_out_weights(watched=False)
+    assert all(th.equal(before[k], reward[k]) for k in before)
+    refit, _ = held_out_weights(watched=True)
+    assert not all(th.equal(before[k], refit[k]) for k in before)
+    q_before = guided.learner.agent.q_net.state_dict()
+    assert not all(th.equal(q_before[k], critic[k]) for k in q_before)
 
 
 def test_a_plugin_user_guides_the_sequence(tmp_path: Path) -> None:

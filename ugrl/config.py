@@ -334,6 +334,25 @@ class TransferExperiment(Section):
     zero_shot_maps: list[MapConfig] = Field(
         default_factory=list, description="maps run with no user after the sequence"
     )
+    zero_shot_family: list[MapConfig] = Field(
+        default_factory=list,
+        description="more maps run with no user after the sequence, of a family it never drew "
+        "from (another generator, other styles): a second, differently made held-out set",
+    )
+    tabular_practice_episodes: int = Field(
+        0,
+        ge=0,
+        description="episodes with no user that the tabular learner's fresh table runs on each "
+        "map before the guided ones, to learn the task the deep agent's prior already knows "
+        "(its Q_T sets the bounds, and the guarantee is stated for an exact Q_T)",
+    )
+    tabular_settle_episodes: int = Field(
+        0,
+        ge=0,
+        description="episodes with no user, the commands kept, that the tabular learner runs "
+        "on each map after the guided ones, before it is measured: its one-step Q_C settles "
+        "on the reward it was given (the guarantee is for the composite optimum)",
+    )
 
 
 class AstroExperiment(Section):

@@ -16,7 +16,18 @@ route from every start is measured:
   reward of a user who discouraged every disliked option until the clamp binds
   (:func:`algos.adherence.disliked_ceiling`): the most a bounded learner can adhere;
 * ``value_kept``: the worst start's task value over the optimum (the guarantee's measure);
-* ``success``: the share of starts whose route reaches the goal; ``loops``: routes that loop.
+* ``success``: the share of starts whose route reaches the goal; ``loops``: routes that loop;
+* ``task_error``: the largest ``|Q_T - Q_T*|`` over the map's options (the bounds are
+  computed from the learner's ``Q_T``, and the guarantee is stated for an exact one).
+
+A fresh tabular table knows nothing of a map, where the deep agent's planner prior routes
+optimally from the start: with ``transfer.tabular_practice_episodes`` it learns the task
+with no user first (zero-initialised, its ``Q_T`` is 0 on every untried option, so the
+upper bound ``(1 - kappa)(V_T - Q_T)`` there is far too loose and a user's positive reward
+can pay for a loop), and with ``transfer.tabular_settle_episodes`` it keeps running, the
+commands kept, until its one-step ``Q_C`` has caught up with them; the row measured just
+before settling is kept as ``after_user``. Each zero-shot map starts from the learner as
+the last guided map left it, and ``transfer.zero_shot_family`` is a second held-out set.
 
 A plugin user's "dislike" is its own reaction: an option is disliked where it would say
 something (``command(decision)`` is not ``None``) on the decision the robot proposes it in.
@@ -84,8 +95,10 @@ def measure(setup: Setup, rule: Rule) -> dict[str, Any]:
     ceiling = disliked_ceiling(
         model, disliked, gamma, setup.bounds, setup.config.user_reward.beta, starts=model.starts
     )
+    q_task = setup.learner.tables().q_task
     return {
         "map": setup.env.gmap.name,
+        "task_error": float(np.abs(np.where(model.mask, q_task - setup.optimal_q_task, 0)).max()),
         "disliked": disliked_fraction(disliked, states, actions),
         "disliked_ceiling": ceiling,
         "value_kept": float(min(kept)) if kept else 1.0,
@@ -116,50 +129,142 @@ def _setup(config: RunConfig, kind: str, spec: MapConfig, seed: int) -> Setup:
     return setup
 
 
+ZERO_SHOT_SETS = ("zero_shot", "zero_shot_family")
+"""The held-out sets of ``DIR/metrics.json``: ``transfer.zero_shot_maps`` and
+``transfer.zero_shot_family`` (maps of a family the sequence never drew from)."""
+
+SETTLED_KEYS = ("disliked", "value_kept", "success", "loops")
+"""What ``after_user`` keeps of a tabular row measured before its settle episodes."""
+
+
+def unwatched(setup: Setup) -> None:
+    """No person watches ``setup``'s episodes: what was learned of the person is kept as it
+    is. TAMER+RL's ``H`` is frozen (``end_training_session``), and our reward network is not
+    refit: each fit joins visited states with a target of 0 where no command was given (the
+    tabular bias of a state no one commented on), and silence is a label only when someone
+    is there to speak; refit on a map no one watched, it unlearned the rule there
+    (``docs/guidance.md``)."""
+    end_training_session(setup.learner)
+    if setup.kind == "deep":
+        from algos.deep.guided_agent import DeepLearner
+
+        assert isinstance(setup.learner, DeepLearner)
+        setup.learner.agent.reward_gradient_steps = 0
+
+
+def _run_map(
+    config: RunConfig,
+    kind: str,
+    spec: MapConfig,
+    seed: int,
+    previous: Setup | None,
+    user: User,
+    refit_unwatched: bool = False,
+) -> tuple[Setup, dict[str, Any]]:
+    """Learner ``kind`` on map ``spec``, carried from ``previous``, guided by ``user``, and its
+    measured row. A tabular table practises the task first and settles after the user
+    (``transfer.tabular_practice_episodes``, ``tabular_settle_episodes``); its row is then
+    measured settled, with ``after_user``: the same measures right after the user's last
+    episode, so a mid-way failure is counted, not hidden."""
+    transfer = config.transfer
+    assert transfer is not None
+    tabular = kind == "tabular"
+    practice = transfer.tabular_practice_episodes if tabular else 0
+    settle = transfer.tabular_settle_episodes if tabular else 0
+    setup = _setup(config, kind, spec, seed)
+    carry(setup, previous)
+    if isinstance(user, NoUser) and not refit_unwatched:
+        unwatched(setup)
+    elif isinstance(user, NoUser):
+        end_training_session(setup.learner)
+    setup.train(NoUser(), range(practice))
+    guided = range(practice, practice + transfer.episodes_per_map)
+    results = setup.train(user, guided)
+    row = measure(setup, user_rule(config))
+    if settle:
+        setup.train(NoUser(), range(guided.stop, guided.stop + settle))
+        after_user = {key: row[key] for key in SETTLED_KEYS}
+        row = {**measure(setup, user_rule(config)), "after_user": after_user}
+    return setup, {**row, "interventions": sum(r.commands for r in results)}
+
+
 def run_sequence(
-    config: RunConfig, kind: str, user: bool = True
-) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """``(per_map, zero_shot)`` of one learner kind; ``user=False`` runs the guided maps
-    with no user too (the untrained comparison)."""
+    config: RunConfig, kind: str, user: bool = True, refit_unwatched: bool = False
+) -> dict[str, Any]:
+    """``{per_map, zero_shot, zero_shot_family}`` of one learner kind; ``user=False`` runs
+    the guided maps with no user too (the untrained comparison). Every zero-shot map starts
+    from the learner as the last guided map left it: no held-out map learns from another.
+    ``refit_unwatched`` (an ablation) refits the reward network where no one watches too."""
     transfer = config.transfer
     assert transfer is not None and config.user is not None
-    rule = user_rule(config)
-    per_map: list[dict[str, Any]] = []
-    zero_shot: list[dict[str, Any]] = []
+    out: dict[str, Any] = {"per_map": []}
     previous: Setup | None = None
-    episodes = range(transfer.episodes_per_map)
-    for index, spec in enumerate([*transfer.maps, *transfer.zero_shot_maps]):
-        setup = _setup(config, kind, spec, config.seed + index)
-        carry(setup, previous)
-        guided = index < len(transfer.maps) and user
-        if not guided:
-            end_training_session(setup.learner)  # TAMER+RL: H is frozen without a person
-        person = config.user.build(config.seed + index) if guided else NoUser()
-        results = setup.train(person, episodes)
-        row = measure(setup, rule)
-        if index < len(transfer.maps):
-            per_map.append({**row, "interventions": sum(r.commands for r in results)})
-        else:
-            zero_shot.append(row)
-        previous = setup
-    return per_map, zero_shot
+    for index, spec in enumerate(transfer.maps):
+        person = config.user.build(config.seed + index) if user else NoUser()
+        previous, row = _run_map(
+            config, kind, spec, config.seed + index, previous, person, refit_unwatched
+        )
+        out["per_map"].append(row)
+    index = len(transfer.maps)
+    for key, maps in zip(ZERO_SHOT_SETS, _zero_shot_maps(config), strict=True):
+        out[key] = []
+        for spec in maps:
+            _, row = _run_map(
+                config, kind, spec, config.seed + index, previous, NoUser(), refit_unwatched
+            )
+            del row["interventions"]
+            out[key].append(row)
+            index += 1
+    return out
 
 
-def run_transfer(config: RunConfig, out: Path, kinds: list[str]) -> dict[str, Any]:
-    """Every learner kind through the sequence; ``DIR/metrics.json`` and ``DIR/figure.png``."""
+def _zero_shot_maps(config: RunConfig) -> tuple[list[MapConfig], list[MapConfig]]:
+    """The maps of each set of :data:`ZERO_SHOT_SETS`."""
+    transfer = config.transfer
+    assert transfer is not None
+    return transfer.zero_shot_maps, transfer.zero_shot_family
+
+
+def prior_alone(config: RunConfig, kind: str) -> dict[str, list[dict[str, Any]]]:
+    """A deep learner's untouched planner prior on each held-out map: a fresh agent, no
+    episode, no gradient step (its critics are the value-iteration prior times ``exp(0)``):
+    what the agent routes with before anything is learned."""
+    rule = user_rule(config)
+    out: dict[str, list[dict[str, Any]]] = {}
+    for key, maps in zip(ZERO_SHOT_SETS, _zero_shot_maps(config), strict=True):
+        out[key] = [measure(_setup(config, kind, spec, config.seed), rule) for spec in maps]
+    return out
+
+
+def run_transfer(
+    config: RunConfig, out: Path, kinds: list[str], refit_unwatched: bool = False
+) -> dict[str, Any]:
+    """Every learner kind through the sequence; ``DIR/metrics.json`` and ``DIR/figure.png``.
+    Per kind: the guided run, the same learner with no user (``untrained``,
+    ``untrained_family``) and, for the deep kinds, the prior alone (``prior``,
+    ``prior_family``) on the held-out sets. ``refit_unwatched``: see :func:`run_sequence`."""
     if config.transfer is None:
         raise ConfigError("ugrl transfer needs a transfer: section (maps, zero_shot_maps)")
     if config.user is None:
         raise ConfigError("ugrl transfer needs a user: (a rule user or a plugin)")
     learners: dict[str, Any] = {}
     for kind in kinds:
-        per_map, zero_shot = run_sequence(config, kind)
-        _, untrained = run_sequence(config, kind, user=False)
-        learners[kind] = {"per_map": per_map, "zero_shot": zero_shot, "untrained": untrained}
+        data = run_sequence(config, kind, refit_unwatched=refit_unwatched)
+        unguided = run_sequence(config, kind, user=False, refit_unwatched=refit_unwatched)
+        data["untrained"] = unguided["zero_shot"]
+        data["untrained_family"] = unguided["zero_shot_family"]
+        if kind != "tabular":
+            prior = prior_alone(config, kind)
+            data["prior"], data["prior_family"] = prior["zero_shot"], prior["zero_shot_family"]
+        learners[kind] = data
+    transfer = config.transfer
     metrics = {
         "user": config.user.model_dump(mode="json", by_alias=True),
-        "episodes_per_map": config.transfer.episodes_per_map,
+        "episodes_per_map": transfer.episodes_per_map,
+        "tabular_practice_episodes": transfer.tabular_practice_episodes,
+        "tabular_settle_episodes": transfer.tabular_settle_episodes,
         "seed": config.seed,
+        "refit_unwatched": refit_unwatched,
         "learners": learners,
     }
     write_json(out / "metrics.json", metrics)
