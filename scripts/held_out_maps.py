@@ -31,12 +31,12 @@ HELD_OUT: tuple[tuple[str, int, int], ...] = (
 """``(style, side, seed)`` of each held-out map."""
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", type=Path, default=Path("envs/maps/styled"))
     parser.add_argument("--zoned-out", type=Path, default=Path("envs/maps/zoned_styled"))
     parser.add_argument("--radius", type=float, default=3.5, help="zone radius (cells)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     args.zoned_out.mkdir(parents=True, exist_ok=True)
     for style, side, seed in HELD_OUT:
@@ -48,7 +48,8 @@ def main() -> None:
         comment = f"{drawn} with a zone: python scripts/held_out_maps.py --radius {args.radius:g}"
         save_map(zone, args.zoned_out / f"{style}.txt", comment=comment)
         print(f"{style}: {len(gmap.via_points)} via points, {int(zone.zones.sum())} zone cells")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

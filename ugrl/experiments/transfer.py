@@ -67,7 +67,8 @@ class ReactionRule:
 
 
 def user_rule(config: RunConfig) -> Rule:
-    """The rule ``disliked`` is measured with: the rule user's own, or a plugin's reaction."""
+    """The rule ``disliked`` is measured with: the rule user's own, or a plugin's reaction
+    (a fresh instance: each map is probed by a plugin in the same state, its patience full)."""
     user = config.user
     assert user is not None
     if isinstance(user, PluginUserConfig):
@@ -229,10 +230,11 @@ def prior_alone(config: RunConfig, kind: str) -> dict[str, list[dict[str, Any]]]
     """A deep learner's untouched planner prior on each held-out map: a fresh agent, no
     episode, no gradient step (its critics are the value-iteration prior times ``exp(0)``):
     what the agent routes with before anything is learned."""
-    rule = user_rule(config)
     out: dict[str, list[dict[str, Any]]] = {}
     for key, maps in zip(ZERO_SHOT_SETS, _zero_shot_maps(config), strict=True):
-        out[key] = [measure(_setup(config, kind, spec, config.seed), rule) for spec in maps]
+        out[key] = [
+            measure(_setup(config, kind, spec, config.seed), user_rule(config)) for spec in maps
+        ]
     return out
 
 
