@@ -179,10 +179,11 @@ def _transfer(args: argparse.Namespace) -> int:
                 f"{row['disliked']:.3f} (ceiling {row['disliked_ceiling']:.3f}), value kept "
                 f"{row['value_kept']:.3f}, success {row['success']:.2f}, loops {row['loops']}"
             )
-        for row in data["zero_shot"]:
+        for row in data["zero_shot"] + data["zero_shot_family"]:
             print(
                 f"  zero-shot {row['map']}: disliked {row['disliked']:.3f} (ceiling "
-                f"{row['disliked_ceiling']:.3f}), value kept {row['value_kept']:.3f}"
+                f"{row['disliked_ceiling']:.3f}), value kept {row['value_kept']:.3f}, "
+                f"loops {row['loops']}"
             )
     return 0
 
