@@ -124,7 +124,7 @@ def test_no_one_watching_leaves_the_reward_network_as_it_was() -> None:
     config = RunConfig.model_validate(CONFIG)
     assert config.transfer is not None and config.user is not None
     guided = _setup(config, "deep", config.transfer.maps[0], 0)
-    guided.train(config.user.build(0), range(4))
+    guided.train(config.user.build(0), range(8))
     assert len(guided.learner.agent.commands) > 0
 
     def held_out_weights(watched: bool) -> tuple[dict[str, th.Tensor], dict[str, th.Tensor]]:
@@ -132,7 +132,7 @@ def test_no_one_watching_leaves_the_reward_network_as_it_was() -> None:
         carry(setup, guided)
         if not watched:
             unwatched(setup)
-        setup.train(NoUser(), range(4))
+        setup.train(NoUser(), range(8))
         agent = setup.learner.agent
         assert agent.num_timesteps > guided.learner.agent.num_timesteps + 10
         return agent.reward_net.state_dict(), agent.q_net.state_dict()
