@@ -42,6 +42,7 @@ from envs.map_styles import (
     _named,
     _safe_main,
     _splits,
+    check_sides,
     reachable,
 )
 from envs.maps import Cell, GridMap, bfs_distances, validate
@@ -415,11 +416,7 @@ def generate_building(
     """
     if style not in _LAYOUTS:
         raise ValueError(f"unknown building style {style!r}; known: {', '.join(BUILDING_STYLES)}")
-    for label, side in (("rows", rows), ("cols", cols)):
-        if not isinstance(side, (int, np.integer)) or not MIN_SIDE <= side <= MAX_SIDE:
-            raise ValueError(
-                f"building style {style!r}: {label}={side!r} outside [{MIN_SIDE}, {MAX_SIDE}]"
-            )
+    check_sides(f"building style {style!r}", rows, cols, MIN_SIDE, MAX_SIDE)
     rows, cols = int(rows), int(cols)
     budget = default_via(rows, cols) if n_via is None else int(n_via)
     if not MIN_VIA <= budget <= MAX_VIA:

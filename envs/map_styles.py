@@ -694,6 +694,14 @@ def _place(
     return start, goal, chosen
 
 
+def check_sides(what: str, rows: object, cols: object, low: int, high: int) -> None:
+    """Refuse a grid side that is not an integer in ``[low, high]``, naming ``what`` and the
+    side (the map styles and the building floors share the rule)."""
+    for label, side in (("rows", rows), ("cols", cols)):
+        if not isinstance(side, (int, np.integer)) or not low <= side <= high:
+            raise ValueError(f"{what}: {label}={side!r} outside [{low}, {high}]")
+
+
 def reachable(
     gmap: GridMap,
     walls: np.ndarray,
@@ -799,11 +807,7 @@ def generate_styled_map(
     """
     if style not in _LAYOUTS:
         raise ValueError(f"unknown map style {style!r}; known: {', '.join(STYLES)}")
-    for label, side in (("rows", rows), ("cols", cols)):
-        if not isinstance(side, (int, np.integer)) or not MIN_SIDE <= side <= MAX_SIDE:
-            raise ValueError(
-                f"map style {style!r}: {label}={side!r} outside [{MIN_SIDE}, {MAX_SIDE}]"
-            )
+    check_sides(f"map style {style!r}", rows, cols, MIN_SIDE, MAX_SIDE)
     if max_via < MIN_VIA + 1:
         raise ValueError(f"max_via={max_via} must be at least {MIN_VIA + 1} (start + {MIN_VIA})")
     rows, cols = int(rows), int(cols)

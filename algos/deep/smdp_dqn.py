@@ -227,16 +227,20 @@ class SMDPDQN(DQN):
                 q_task = self.q_net_target.q_values(observations)[0]
             v_task = q_task.max(dim=1, keepdim=True).values
             q_act = th.gather(q_task, 1, actions.long())
-            if len(self.commands) == 0:
-                raw = th.zeros_like(q_act)
-            else:
-                raw = self.beta * th.gather(self.reward_net(observations), 1, actions.long())
+            raw = th.gather(self.raw_user_reward(observations, q_task), 1, actions.long())
             if self.bounds is None:
                 inf = th.full_like(raw, float("inf"))
                 return raw, raw, -inf, inf
             lower = self.bounds.lower(v_task).expand_as(raw)
             upper = self.bounds.upper(q_act, v_task)
             return self.bounds.clamp(raw, q_act, v_task), raw, lower, upper
+
+    def raw_user_reward(self, observations: dict[str, th.Tensor], like: th.Tensor) -> th.Tensor:
+        """``beta * r_U^psi`` of every padded action, unclamped; 0 (shaped as ``like``) before
+        any command, when the net has nothing to say."""
+        if len(self.commands) == 0:
+            return th.zeros_like(like)
+        return self.beta * self.reward_net(observations)
 
     def user_reward_table(
         self, observations: dict[str, th.Tensor]
@@ -246,10 +250,7 @@ class SMDPDQN(DQN):
         critic's target network it is clamped by (``algos.composite_plan`` plans on both)."""
         with th.no_grad():
             q_task = self.q_net_target.q_values(observations)[0]
-            if len(self.commands) == 0:
-                raw = th.zeros_like(q_task)
-            else:
-                raw = self.beta * self.reward_net(observations)
+            raw = self.raw_user_reward(observations, q_task)
             if self.bounds is not None:
                 raw = self.bounds.clamp(raw, q_task, q_task.max(dim=1, keepdim=True).values)
         return raw.numpy().astype(np.float64), q_task.numpy().astype(np.float64)
