@@ -4,12 +4,14 @@ reload to the same best parameters, and the report's default and tuned rows."""
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
 
+import ugrl.deep.tune
 from tests.conftest import config_path
 from ugrl.cli import main
 from ugrl.config import ConfigError, load_yaml_model
@@ -20,7 +22,9 @@ from ugrl.tune_peers import (
     TunePeersConfig,
     TuningSection,
     best_params,
+    default_objective,
     defaults,
+    sample,
     score,
     tune_method,
     tune_peers,
@@ -121,6 +125,28 @@ def test_study_reloads_with_the_same_best_parameters(tmp_path: Path) -> None:
     assert len(again.trials) == 2 and best_params(again) == best
     fresh = tune_method(config, "tamer", 2, f"sqlite:///{tmp_path / 'fresh.db'}")
     assert best_params(fresh) == best  # seeded sampler, seeded runs
+
+
+def test_a_killed_trial_is_run_again_not_counted_as_done(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(ugrl.deep.tune, "HEARTBEAT_S", 1)
+    monkeypatch.setattr(ugrl.deep.tune, "STALE_AFTER_S", 1)
+    config = TunePeersConfig.model_validate(TINY)
+    storage = f"sqlite:///{tmp_path / 'studies.db'}"
+    study = load_study(storage, "tune-peers-tamer", 0)
+    study.enqueue_trial(defaults(config, "tamer"))
+    # what a process killed inside its first trial leaves: a running trial whose heartbeat
+    # has stopped
+    killed = study.ask()
+    sample(killed, "tamer")
+    study._storage.record_heartbeat(killed._trial_id)
+    time.sleep(2.5)  # the storage's clock counts whole seconds
+    again = tune_method(config, "tamer", 2, storage)
+    states = [t.state.name for t in again.trials]
+    assert states == ["FAIL", "COMPLETE", "COMPLETE"]
+    assert again.trials[1].params == defaults(config, "tamer")  # the killed trial, rerun
+    assert default_objective(again, defaults(config, "tamer")) == again.trials[1].value
 
 
 def test_tune_peers_reports_default_and_tuned_rows(tmp_path: Path) -> None:

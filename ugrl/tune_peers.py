@@ -307,11 +307,22 @@ def tune_method(config: TunePeersConfig, method: str, trials: int, storage: str)
             trial.set_user_attr(key, result[key])
         return float(result["objective"])
 
-    done = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.RUNNING)
-    missing = wanted - sum(tr.state in done for tr in study.trials)
+    # one process runs a method's study: a running trial is a killed one (failed and
+    # enqueued again by load_study, or by the next trial once its heartbeat is stale)
+    missing = wanted - sum(tr.state == optuna.trial.TrialState.COMPLETE for tr in study.trials)
     if missing > 0:
         study.optimize(objective, n_trials=missing)
     return study
+
+
+def default_objective(study: Any, params: dict[str, Any]) -> float | None:
+    """``J`` of the study's default trial: the first complete one with the default
+    ``params`` (the first trial, or its rerun when that one was killed)."""
+    states = _optuna().trial.TrialState
+    return next(
+        (t.value for t in study.trials if t.state == states.COMPLETE and t.params == params),
+        None,
+    )
 
 
 def best_params(study: Any) -> dict[str, Any]:
@@ -464,6 +475,7 @@ def tune_peers(config: TunePeersConfig, trials: int, out: Path, storage: str | N
     command = "ugrl " + " ".join(sys.argv[1:])
     grid_report = write_report(evaluation, default_runs + tuned_runs, out, wall, command)
     has_plot = plot_tradeoffs(studies, sweeps, out / "tradeoff.png")
+    optuna_states = _optuna().trial.TrialState
     metrics: dict[str, Any] = {
         "command": command,
         "objective": objective_text(config.tuning),
@@ -484,9 +496,9 @@ def tune_peers(config: TunePeersConfig, trials: int, out: Path, storage: str | N
         "methods": {
             m: {
                 "study": s.study_name,
-                "trials": len(s.trials),
+                "trials": sum(t.state == optuna_states.COMPLETE for t in s.trials),
                 "default": defaults(config, m),
-                "default_objective": s.trials[0].value,
+                "default_objective": default_objective(s, defaults(config, m)),
                 "tuned": best_params(s),
                 "tuned_objective": s.best_value,
                 "default_rows": _row([r for r in default_runs if r["method"] == m]),

@@ -16,6 +16,7 @@ import argparse
 import json
 import multiprocessing
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -125,19 +126,43 @@ def _finished(study: Any) -> int:
     return sum(t.state in (states.COMPLETE, states.PRUNED) for t in study.trials)
 
 
+HEARTBEAT_S = 10
+"""How often a running trial tells the storage it is alive (Optuna's heartbeat)."""
+STALE_AFTER_S = 30
+"""A running trial silent this long belongs to a process that died: it is failed and run again."""
+
+
 def load_study(storage: str, name: str, seed: int) -> Any:
-    """The study ``name`` in ``storage``, created on first use (maximise the value kept)."""
+    """The study ``name`` in ``storage``, created on first use (maximise the value kept).
+
+    Running trials beat a heartbeat into the storage; on load, a trial whose heartbeat
+    stopped (its process was killed) is failed and enqueued again with its parameters
+    (Optuna's ``RetryHeartbeatStaleTrialCallback``), so a killed study's last trial is run
+    again instead of being counted as done. A trial of a live process (another worker)
+    keeps beating and is left alone."""
     optuna = _optuna()
     if storage.startswith("sqlite:///"):
         Path(storage.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
-    return optuna.create_study(
-        study_name=name,
-        storage=storage,
-        load_if_exists=True,
-        direction="maximize",
-        sampler=optuna.samplers.TPESampler(seed=seed, n_startup_trials=4),
-        pruner=optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=0),
-    )
+    with warnings.catch_warnings():  # Optuna marks its heartbeat experimental
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        rdb = optuna.storages.RDBStorage(
+            storage,
+            heartbeat_interval=HEARTBEAT_S,
+            grace_period=STALE_AFTER_S,
+            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(
+                max_retry=1
+            ),
+        )
+        study = optuna.create_study(
+            study_name=name,
+            storage=rdb,
+            load_if_exists=True,
+            direction="maximize",
+            sampler=optuna.samplers.TPESampler(seed=seed, n_startup_trials=4),
+            pruner=optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=0),
+        )
+        optuna.storages.fail_stale_trials(study)
+    return study
 
 
 def _worker(
