@@ -24,6 +24,7 @@ from ugrl.tune_peers import (
     best_params,
     default_objective,
     defaults,
+    ours_against_peers,
     sample,
     score,
     tune_method,
@@ -196,3 +197,21 @@ def test_deep_study_reloads_with_the_same_best_parameters(tmp_path: Path) -> Non
     fresh = tune_method(config, "deep_advise", 2, f"sqlite:///{tmp_path / 'fresh.db'}")
     assert [t.value for t in fresh.trials] == [t.value for t in study.trials]  # seeded runs
     assert best_params(fresh) == best
+
+
+def test_ours_against_peers_compares_at_equal_guidance_and_safety() -> None:
+    def rows(value: float, loops: float, adherence: float | None) -> dict[str, Any]:
+        return {"tuned_rows": {"helpful": {"value": value, "loops": loops, "adherence": adherence}}}
+
+    methods = {
+        "ours": rows(0.96, 0.0, 1.0),
+        "q_learning": rows(1.0, 0.0, 0.0),  # hears no one: not a peer
+        "pies": rows(0.99, 0.0, 0.1),  # keeps more by ignoring the subgoal
+        "dynamic": rows(0.97, 0.0, 1.0),
+        "tamer": rows(0.95, 0.0, 1.0),
+    }
+    methods["dynamic"]["tuned_rows"]["loop"] = {"value": 0.0, "loops": 1.0, "adherence": None}
+    *_, helpful = ours_against_peers(methods, "ours")
+    assert helpful == (
+        "| helpful | ours 0.960, 0.00, 1.00 | pies 0.990, 0.00, 0.10 | tamer 0.950, 0.00, 1.00 |"
+    )  # dynamic adheres as much but loops under another user

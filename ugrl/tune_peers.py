@@ -124,6 +124,8 @@ USER_REWARD_KEYS = frozenset(
 """Searched keys of ``user_reward`` (the rest are ``peers`` keys)."""
 OURS = ("ours", "ours_exact_h", "deep_ours")
 """The methods whose bounds have a horizon ``H`` (the report's H column)."""
+UNGUIDED = ("q_learning",)
+"""The baseline that hears no user: not a peer."""
 TRADEOFFS: dict[str, str] = {"tamer": "tamer_decay", "dynamic": "dynamic_scale"}
 """Methods whose trade-off (loops vs adherence over one tuned parameter) the report plots."""
 
@@ -533,6 +535,14 @@ def tune_peers(config: TunePeersConfig, trials: int, out: Path, storage: str | N
             f"| {m} | {entry['trials']} | {_cell(entry['default_objective'])} "
             f"| {_cell(entry['tuned_objective'])} | {params} |"
         )
+    ours = next((m for m in OURS if m in metrics["methods"]), None)
+    if ours is not None and len(metrics["methods"]) > 1:
+        lines += [
+            "",
+            f"## {ours} against the tuned peers (means over maps and seeds)",
+            "",
+            *ours_against_peers(metrics["methods"], ours),
+        ]
     lines += [
         "",
         "## Default and tuned on the evaluation grid (means over maps and seeds)",
@@ -582,6 +592,46 @@ def tune_peers(config: TunePeersConfig, trials: int, out: Path, storage: str | N
     text = "\n".join(lines) + "\n\n#" + grid.replace("\n#", "\n##")
     write_text(grid_report, text)
     return grid_report
+
+
+def ours_against_peers(methods: dict[str, Any], ours: str) -> list[str]:
+    """Markdown rows, per user, of ``ours`` tuned against the tuned peers (the methods of
+    ``methods``, a ``metrics.json``'s ``methods``, other than :data:`OURS` and the learner
+    without a user): the best peer on value kept, and the best among the peers that loop
+    under no user and adhere at least as much as ours (users with a subgoal). A subgoal
+    costs task value, so a peer that ignores it keeps more: the second column compares at
+    equal guidance and equal safety."""
+    mine = methods[ours]["tuned_rows"]
+    peers = {m: e["tuned_rows"] for m, e in methods.items() if m not in (*OURS, *UNGUIDED)}
+    safe = {m for m, rows in peers.items() if all(r["loops"] == 0 for r in rows.values())}
+    lines = [
+        f"| user | {ours} tuned: value kept, loops, adherence | best tuned peer on value kept "
+        "| best tuned peer that loops under no user and adheres at least as much |",
+        "|---|---|---|---|",
+    ]
+
+    def cell(method: str, row: dict[str, Any]) -> str:
+        value, loops, adherence = row["value"], row["loops"], row["adherence"]
+        return f"{method} {_cell(value)}, {_cell(loops, 2)}, {_cell(adherence, 2)}"
+
+    for user, row in mine.items():
+        rows = {m: r[user] for m, r in peers.items() if user in r}
+        if not rows:
+            continue
+        best = max(rows, key=lambda m: rows[m]["value"])
+        fair = "-"  # a user without a subgoal: no adherence to hold equal
+        if row["adherence"] is not None:
+            equal = {
+                m: r
+                for m, r in rows.items()
+                if m in safe
+                and r["adherence"] is not None
+                and r["adherence"] >= row["adherence"] - 1e-9
+            }
+            top = max(equal, key=lambda m: equal[m]["value"], default=None)
+            fair = "none" if top is None else cell(top, equal[top])
+        lines.append(f"| {user} | {cell(ours, row)} | {cell(best, rows[best])} | {fair} |")
+    return lines
 
 
 def _fmt_param(value: Any) -> str:
