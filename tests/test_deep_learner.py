@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from algos.composite_plan import plan_composite
+from algos.deep import guided_agent
 from algos.deep.guided_agent import DeepLearner
 from algos.protocols import GuidedLearner, policy_table
 from algos.transition import Transition
@@ -186,6 +187,41 @@ def test_the_planned_composite_is_the_optimum_of_the_learners_own_reward(paper: 
     expected = plan_composite(q_target, tables.r_user, model.next_state, model.mask, model.goal)
     assert np.array_equal(tables.q_comp, np.where(model.mask, expected, 0.0))
     assert np.any(tables.r_user != 0), "the adversary's commands reached r_U"
+
+
+def test_the_plan_is_rebuilt_only_when_its_networks_change(
+    paper: RunConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    setup = build_setup(deep_config(paper, train_freq=1, target_update_interval=25))
+    learner = setup.learner
+    assert isinstance(learner, DeepLearner)
+    plans = 0
+
+    def counted(*args: np.ndarray | int) -> np.ndarray:
+        nonlocal plans
+        plans += 1
+        return plan_composite(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(guided_agent, "plan_composite", counted)
+    setup.train(NoUser(), range(20))
+    agent = learner.agent
+    assert agent.num_timesteps > agent.learning_starts + 20, "the online critics trained"
+    # no command (r_U = 0): only a target update moves the plan, however often the critics train
+    assert plans <= agent.num_timesteps // agent.target_update_interval + 1
+
+    def checked(t: Transition) -> float:
+        reward = update(t)
+        fresh = DeepLearner(agent, learner.encoded_model())  # nothing cached
+        mine, theirs = learner.tables(), fresh.tables()
+        for table in ("q_task", "r_user", "q_comp"):
+            assert np.array_equal(getattr(mine, table), getattr(theirs, table)), table
+        return reward
+
+    update = learner.update
+    monkeypatch.setattr(learner, "update", checked)
+    names = [n for n in setup.model.state_names if n not in ("start", "goal")]
+    setup.train(AdversarialUser(names[0], names[1], range(20, 23)), range(20, 23))
+    assert agent.commands.n_commands > 0 and np.any(learner.tables().r_user != 0)
 
 
 def test_the_composite_critic_is_the_ablation(paper: RunConfig) -> None:

@@ -111,6 +111,9 @@ class DeepLearner:
         self.slots = encoded.slot_actions
         """``(n_states, n_actions)``: the padded action of each model option in each state."""
         self._cache: tuple[np.ndarray, np.ndarray] | None = None
+        self._target: th.Tensor | None = None
+        self._raw: th.Tensor | None = None
+        self._plan: tuple[np.ndarray, np.ndarray | None] | None = None
         self._tables: ValueTables | None = None
         self.successors = encoded.successors if composite == "plan" else None
         """Where each option leads, when the learner plans its composite (else ``None``)."""
@@ -132,7 +135,7 @@ class DeepLearner:
 
     def _q_values(self) -> tuple[np.ndarray, np.ndarray]:
         """Masked ``(Q_T, Q_C)`` of every state in the model's option space: one batched
-        forward pass, cached until the critics next change."""
+        forward pass of the online critics, cached until they next train."""
         if self._cache is None:
             with th.no_grad():
                 q_task, q_comp = self.agent.q_net.q_values(self._batch)
@@ -142,10 +145,46 @@ class DeepLearner:
             )
         return self._cache
 
+    def _planned(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """The clamped ``r_U`` of every (state, option), 0 where inapplicable, and the planned
+        composite values (``None`` when the learner acts on its critic). Reads neither online
+        critic: the target network's pass is kept until the next target update and the
+        reward net's until its next fit or the first command, so acting while only the
+        online critics train costs no network pass and no plan."""
+        if self._plan is None:
+            agent = self.agent
+            with th.no_grad():
+                if self._target is None:
+                    self._target = agent.q_net_target.q_values(self._batch)[0]
+                if self._raw is None:
+                    self._raw = agent.raw_user_reward(self._batch, self._target)
+            r_user, q_target = (
+                np.take_along_axis(table, self.slots, axis=1)
+                for table in agent.user_reward_table(self._batch, self._target, self._raw)
+            )
+            zero = np.zeros(self.mask.shape)
+            r_user = np.where(self.mask, r_user, zero)
+            planned = None
+            if self.successors is not None:
+                q_comp = plan_composite(q_target, r_user, self.successors, self.mask, self.goal)
+                planned = np.where(self.mask, q_comp, zero)
+            self._plan = (r_user, planned)
+        return self._plan
+
+    def composite(self) -> np.ndarray:
+        """The composite values the learner acts on (``tables().q_comp``), computed without
+        the passes that only :meth:`tables` shows (the online ``Q_T``; in planning mode the
+        online ``Q_C`` too)."""
+        if self.successors is None:
+            return np.where(self.mask, self._q_values()[1], np.zeros(self.mask.shape))
+        planned = self._planned()[1]
+        assert planned is not None  # planned wherever successors are known
+        return planned
+
     def scores(self, state: int) -> np.ndarray:
         """What the greedy choice maximises in ``state``: the composite values of
-        :meth:`tables` (a peer on the same agent reads another critic)."""
-        return self.tables().q_comp[state]
+        :meth:`composite` (a peer on the same agent reads another critic)."""
+        return self.composite()[state]
 
     def _allowed(self, state: int, mask: np.ndarray | None) -> np.ndarray:
         allowed = self.mask[state] if mask is None else np.asarray(mask, dtype=bool)
@@ -165,9 +204,23 @@ class DeepLearner:
         return best_option(self.scores(state), self.mask[state])
 
     def invalidate(self) -> None:
-        """Forget the cached values: the networks changed (a training step, a target update,
-        a reward-net fit or a load outside :meth:`update`)."""
-        self._cache = self._tables = None
+        """Forget every cached value: the networks changed outside :meth:`update` (a load, a
+        fit, weights carried over from another map)."""
+        self._forget(critic=True, target=True, reward=True)
+
+    def _forget(self, *, critic: bool = False, target: bool = False, reward: bool = False) -> None:
+        """Forget what went stale: ``critic``, the online critics trained; ``target``, the
+        target network changed; ``reward``, the reward net did (or ``r_U`` switched on). The
+        plan depends on the last two, :meth:`tables` on all three."""
+        if critic:
+            self._cache = None
+        if target:
+            self._target = None
+        if reward:
+            self._raw = None
+        if target or reward:
+            self._plan = None
+        self._tables = None
 
     # ------------------------------------------------------------------ learning
 
@@ -191,17 +244,19 @@ class DeepLearner:
         steps = agent.num_timesteps
         if steps % self.train_every == 0:
             if steps > agent.learning_starts:
-                agent.train(agent.gradient_steps, agent.batch_size)  # the reward net too
-                self.invalidate()
+                # the reward net is fitted there too, where commands exist: without one, r_U
+                # is 0 whatever its weights
+                agent.train(agent.gradient_steps, agent.batch_size)
+                self._forget(critic=True, reward=bool(len(agent.commands)))
             elif len(agent.commands):
                 # commands teach the reward net from the first one on, as the bias table
                 # counts them at once: the critics' warm-up is for their replay, not for it
                 sample = agent.replay_buffer.sample(agent.batch_size)
                 agent.fit_user_reward(visited=sample.observations)
-                self.invalidate()
+                self._forget(reward=True)
         if steps % agent.target_update_interval == 0:
             polyak_update(agent.q_net.parameters(), agent.q_net_target.parameters(), agent.tau)
-            self.invalidate()
+            self._forget(target=True)
         return 0.0
 
     # ------------------------------------------------------------------ commands
@@ -220,7 +275,7 @@ class DeepLearner:
     def add_command(self, state: int, action: int, kind: str) -> None:
         """One command on model option ``action`` in ``state`` into the reward net's data."""
         self.agent.add_command(self.observations[state], int(self.slots[state, action]), kind)
-        self.invalidate()  # the first command switches r_U on
+        self._forget(reward=True)  # the first command switches r_U on
 
     # ------------------------------------------------------------------ inspection
 
@@ -230,18 +285,9 @@ class DeepLearner:
         learner acts on: planned from ``Q_T^-`` and that ``r_U``, or the composite critic's
         (see the class). Cached until the critics next change."""
         if self._tables is None:
-            q_task, q_comp = self._q_values()
-            r_user, q_target = (
-                np.take_along_axis(table, self.slots, axis=1)
-                for table in self.agent.user_reward_table(self._batch)
-            )
-            zero = np.zeros(self.mask.shape)
-            r_user = np.where(self.mask, r_user, zero)
-            if self.successors is not None:
-                q_comp = plan_composite(q_target, r_user, self.successors, self.mask, self.goal)
-            self._tables = ValueTables(
-                np.where(self.mask, q_task, zero), r_user, np.where(self.mask, q_comp, zero)
-            )
+            r_user = self._planned()[0]
+            q_task = np.where(self.mask, self._q_values()[0], np.zeros(self.mask.shape))
+            self._tables = ValueTables(q_task, r_user, self.composite())
         return self._tables
 
     @property

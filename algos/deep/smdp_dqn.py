@@ -243,14 +243,22 @@ class SMDPDQN(DQN):
         return self.beta * self.reward_net(observations)
 
     def user_reward_table(
-        self, observations: dict[str, th.Tensor]
+        self,
+        observations: dict[str, th.Tensor],
+        q_task: th.Tensor | None = None,
+        raw: th.Tensor | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(clamped r_U, Q_T^-)`` of every padded action of a batch, each
         ``(batch, n_actions)``: :meth:`user_reward` for all options at once, with the task
-        critic's target network it is clamped by (``algos.composite_plan`` plans on both)."""
+        critic's target network it is clamped by (``algos.composite_plan`` plans on both).
+        ``q_task`` (the masked ``Q_T^-`` of ``observations``) and ``raw``
+        (:meth:`raw_user_reward` of them), if already computed, spare their passes: the
+        guided learner keeps each until its network changes."""
         with th.no_grad():
-            q_task = self.q_net_target.q_values(observations)[0]
-            raw = self.raw_user_reward(observations, q_task)
+            if q_task is None:
+                q_task = self.q_net_target.q_values(observations)[0]
+            if raw is None:
+                raw = self.raw_user_reward(observations, q_task)
             if self.bounds is not None:
                 raw = self.bounds.clamp(raw, q_task, q_task.max(dim=1, keepdim=True).values)
         return raw.numpy().astype(np.float64), q_task.numpy().astype(np.float64)
