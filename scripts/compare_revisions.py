@@ -1,7 +1,8 @@
 """Before/after throughput and learning speed of two revisions, measured in the same run.
 
 Usage: ``python scripts/compare_revisions.py --before be3cd05 --seeds 5 --out out.json``
-(``--only env,learners,convergence,adoption,harmonic,deep_scale`` picks measurements;
+(``--only env,learners,convergence,adoption,harmonic,deep_scale,deep_learners`` picks
+measurements;
 ``--repeats N`` alternates N before/after pairs, for a noisy machine). The revision
 ``--before`` is exported with ``git archive`` to a temporary folder; each measurement runs
 in a subprocess whose imports come from one tree (``PYTHONPATH``), with the same harness
@@ -23,7 +24,7 @@ from io import BytesIO
 from pathlib import Path
 from typing import Any
 
-MEASURES = ("env", "learners", "convergence", "adoption", "harmonic", "deep_scale")
+MEASURES = ("env", "learners", "convergence", "adoption", "harmonic", "deep_scale", "deep_learners")
 HERE = Path(__file__).resolve()
 ROOT = HERE.parent.parent
 
@@ -160,6 +161,36 @@ def measure_deep_scale(n_via: int, side: int, samples: int) -> dict[str, Any]:
     return {"floor": gmap.name, "samples_per_s_cpu": row["samples_per_s_cpu"]}
 
 
+def measure_deep_learners(seeds: int, experiments: list[str]) -> dict[str, Any]:
+    """CPU and wall seconds of each ``ugrl reproduce EXPERIMENT --learner deep`` run, seeds
+    ``0..seeds-1``, as ``scripts/compare_learners.py`` times them, and a digest of each run's
+    metrics (equal digests: the same routes and numbers). The networks' compiled kernels
+    are built before the first timed run, so neither tree pays for compiling them."""
+    import hashlib
+    import tempfile as tmp
+
+    from ugrl.cli import CONFIG_DIR, EXPERIMENTS, _experiment
+    from ugrl.config_checks import load_config
+    from ugrl.experiments.common import build_setup
+
+    out: dict[str, Any] = {}
+    with tmp.TemporaryDirectory(prefix="ugrl-learners-") as folder:
+        for name in experiments:
+            config = load_config(CONFIG_DIR / EXPERIMENTS[name][1], "deep")
+            build_setup(config).learner.tables()
+            rows: dict[str, list[Any]] = {"cpu_s": [], "wall_s": [], "metrics": []}
+            for seed in range(seeds):
+                wall, cpu = time.perf_counter(), time.process_time()
+                run = config.model_copy(update={"seed": seed})
+                metrics = _experiment(name)(run, Path(folder) / name / str(seed))
+                rows["cpu_s"].append(round(time.process_time() - cpu, 2))
+                rows["wall_s"].append(round(time.perf_counter() - wall, 2))
+                text = json.dumps(metrics, sort_keys=True, default=str).encode()
+                rows["metrics"].append(hashlib.sha256(text).hexdigest()[:12])
+            out[name] = rows
+    return out
+
+
 def run_measure(name: str, args: argparse.Namespace) -> dict[str, Any]:
     if name == "env":
         return measure_env(args.env_steps)
@@ -173,6 +204,8 @@ def run_measure(name: str, args: argparse.Namespace) -> dict[str, Any]:
         return measure_harmonic(args.harmonic_size)
     if name == "deep_scale":
         return measure_deep_scale(args.scale_via, args.scale_side, args.scale_samples)
+    if name == "deep_learners":
+        return measure_deep_learners(args.seeds, args.experiments.split(","))
     raise ValueError(f"unknown measurement {name!r}; known: {', '.join(MEASURES)}")
 
 
@@ -211,6 +244,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--scale-via", type=int, default=256, help="via points, deep_scale")
     parser.add_argument("--scale-side", type=int, default=200, help="floor side, deep_scale")
     parser.add_argument("--scale-samples", type=int, default=1000, help="timed, deep_scale")
+    parser.add_argument(
+        "--experiments", default="subgoal,loop,astro", help="deep runs timed, deep_learners"
+    )
     parser.add_argument("--repeats", type=int, default=1, help="before/after pairs, alternated")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--measure", default=None, help=argparse.SUPPRESS)
@@ -228,6 +264,7 @@ def main(argv: list[str] | None = None) -> None:
         f"--scale-via={args.scale_via}",
         f"--scale-side={args.scale_side}",
         f"--scale-samples={args.scale_samples}",
+        f"--experiments={args.experiments}",
     ]
     results: dict[str, Any] = {"before": args.before, "after": "working tree"}
     with tempfile.TemporaryDirectory(prefix="ugrl-before-") as tmp:
