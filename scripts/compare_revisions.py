@@ -161,11 +161,53 @@ def measure_deep_scale(n_via: int, side: int, samples: int) -> dict[str, Any]:
     return {"floor": gmap.name, "samples_per_s_cpu": row["samples_per_s_cpu"]}
 
 
+def _meter_acting() -> dict[str, float]:
+    """Running totals of what the guided deep learner's decisions and tables cost: CPU
+    seconds inside ``DeepLearner.scores`` and ``tables`` (outermost calls), and the network
+    passes (critic or reward net) and plans made there. A whole run's CPU time on a shared
+    machine varies by more than this part of it."""
+    from algos.deep import guided_agent
+    from algos.deep.policies import SlotQNetwork
+    from algos.deep.reward_net import UserRewardNet
+
+    totals = {"act_cpu_s": 0.0, "passes": 0, "plans": 0}
+    depth = [0]
+
+    def timed(fn: Any) -> Any:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            depth[0] += 1
+            start = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                depth[0] -= 1
+                if not depth[0]:
+                    totals["act_cpu_s"] += time.process_time() - start
+
+        return wrapper
+
+    def counted(fn: Any, key: str) -> Any:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            totals[key] += depth[0] > 0
+            return fn(*args, **kwargs)
+
+        return wrapper
+
+    learner = guided_agent.DeepLearner
+    learner.scores = timed(learner.scores)  # type: ignore[method-assign]
+    learner.tables = timed(learner.tables)  # type: ignore[method-assign]
+    SlotQNetwork.q_values = counted(SlotQNetwork.q_values, "passes")  # type: ignore[method-assign]
+    UserRewardNet.forward = counted(UserRewardNet.forward, "passes")  # type: ignore[method-assign]
+    guided_agent.plan_composite = counted(guided_agent.plan_composite, "plans")
+    return totals
+
+
 def measure_deep_learners(seeds: int, experiments: list[str]) -> dict[str, Any]:
     """CPU and wall seconds of each ``ugrl reproduce EXPERIMENT --learner deep`` run, seeds
-    ``0..seeds-1``, as ``scripts/compare_learners.py`` times them, and a digest of each run's
-    metrics (equal digests: the same routes and numbers). The networks' compiled kernels
-    are built before the first timed run, so neither tree pays for compiling them."""
+    ``0..seeds-1``, as ``scripts/compare_learners.py`` times them, the part of it spent
+    deciding (:func:`_meter_acting`), and a digest of each run's metrics (equal digests: the
+    same routes and numbers). The networks' compiled kernels are built before the first
+    timed run, so neither tree pays for compiling them."""
     import hashlib
     import tempfile as tmp
 
@@ -173,18 +215,23 @@ def measure_deep_learners(seeds: int, experiments: list[str]) -> dict[str, Any]:
     from ugrl.config_checks import load_config
     from ugrl.experiments.common import build_setup
 
+    totals = _meter_acting()
     out: dict[str, Any] = {}
     with tmp.TemporaryDirectory(prefix="ugrl-learners-") as folder:
         for name in experiments:
             config = load_config(CONFIG_DIR / EXPERIMENTS[name][1], "deep")
             build_setup(config).learner.tables()
             rows: dict[str, list[Any]] = {"cpu_s": [], "wall_s": [], "metrics": []}
+            rows |= {key: [] for key in totals}
             for seed in range(seeds):
+                totals.update(dict.fromkeys(totals, 0))
                 wall, cpu = time.perf_counter(), time.process_time()
                 run = config.model_copy(update={"seed": seed})
                 metrics = _experiment(name)(run, Path(folder) / name / str(seed))
                 rows["cpu_s"].append(round(time.process_time() - cpu, 2))
                 rows["wall_s"].append(round(time.perf_counter() - wall, 2))
+                for key, value in totals.items():
+                    rows[key].append(round(value, 2))
                 text = json.dumps(metrics, sort_keys=True, default=str).encode()
                 rows["metrics"].append(hashlib.sha256(text).hexdigest()[:12])
             out[name] = rows
