@@ -179,14 +179,22 @@ def _zero_shot_table(
         "",
         f"{title}, no user: `disliked` after the sequence / the same learner never guided"
         + (" / the planner prior alone (no episode)" if deep else "")
-        + ", the ceiling, and the worst value kept and loops over the seeds:",
+        + ", the ceiling, the worst value kept and loops over the seeds"
+        + (
+            ", and the mean clamped `r_U` after the sequence on the options the rule dislikes"
+            " / accepts"
+            if deep
+            else ""
+        )
+        + ":",
         "",
         "| map | "
         + " | ".join(
             f"{k} after / untrained" + (" / prior" if k != "tabular" else "") for k in learners
         )
-        + " | ceiling | value kept (worst) | loops |",
-        "|---|" + "---|" * (len(learners) + 3),
+        + " | ceiling | value kept (worst) | loops |"
+        + "".join(f" {k} r_U disliked / accepted |" for k in deep),
+        "|---|" + "---|" * (len(learners) + 3 + len(deep)),
     ]
     for i, row in enumerate(runs[0]["learners"][learners[0]][part]):
         cells, kept, loops = [], [], []
@@ -207,6 +215,15 @@ def _zero_shot_table(
             + " | "
             + ", ".join(f"{k} {v}" for k, v in zip(learners, loops, strict=True))
             + " |"
+            + "".join(
+                " "
+                + " / ".join(
+                    f"{np.mean([run['learners'][k][part][i][key] for run in runs]):+.3f}"
+                    for key in ("r_user_disliked", "r_user_accepted")
+                )
+                + " |"
+                for k in deep
+            )
         )
     return lines
 

@@ -151,6 +151,14 @@ class DeepLearnerConfig(Section):
         "of its task critic and clamped user reward (algos.composite_plan; deterministic "
         "options), or 'critic', its composite critic Q_C (the ablation)",
     )
+    silence: Literal["all", "executed", "accepted"] = Field(
+        "all",
+        description="what the reward net learns where the user watched and said nothing "
+        "(replayed states no command touched): 'all', r_U = 0 on every applicable option "
+        "(the tabular bias there); 'executed', r_U = 0 on the executed option only, the one "
+        "a silent user accepted, the others left to what the commands generalise to "
+        "(docs/deep.md)",
+    )
     episode_scale: float = Field(
         0.3,
         gt=0,

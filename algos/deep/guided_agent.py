@@ -252,7 +252,7 @@ class DeepLearner:
                 # commands teach the reward net from the first one on, as the bias table
                 # counts them at once: the critics' warm-up is for their replay, not for it
                 sample = agent.replay_buffer.sample(agent.batch_size)
-                agent.fit_user_reward(visited=sample.observations)
+                agent.fit_user_reward(visited=sample.observations, executed=sample.actions)
                 self._forget(reward=True)
         if steps % agent.target_update_interval == 0:
             polyak_update(agent.q_net.parameters(), agent.q_net_target.parameters(), agent.tau)

@@ -223,6 +223,10 @@ class CommandDataset:
         return data
 
 
+SILENCES = ("all", "executed", "accepted")
+"""What a visited state no command touched teaches the reward net (:func:`fit_reward_net`)."""
+
+
 def fit_reward_net(
     net: UserRewardNet,
     optimizer: th.optim.Optimizer,
@@ -231,46 +235,73 @@ def fit_reward_net(
     device: th.device | str = "cpu",
     batch_size: int | None = None,
     visited: dict[str, th.Tensor] | None = None,
+    executed: th.Tensor | None = None,
+    silence: str = "all",
 ) -> float:
     """``steps`` steps of MSE to the bias targets on applicable options: full-batch, or on
     ``batch_size`` commanded observations drawn anew each step (``torch``'s generator) once
     the dataset is larger, so a step's cost does not grow with the number of commands.
 
     ``visited`` (observations the agent met, e.g. a replay sample) join every step with their
-    own targets (the commanded row's where :meth:`CommandDataset.rows_of` finds one, else 0,
-    as the tabular bias is 0 in every state no command touched), so the
-    network learns the bias of the whole state space, not only of the commanded states;
-    without them its output elsewhere is whatever the commanded states generalise to."""
+    own targets: the commanded row's, on every applicable option, where
+    :meth:`CommandDataset.rows_of` finds one; elsewhere the user was silent, and ``silence``
+    says what that teaches. ``"all"``: 0 on every applicable option, as the tabular bias is 0
+    in every state no command touched. ``"executed"``: 0 on the option the agent executed
+    there only (``executed``, the sample's network actions, ``(batch,)`` or ``(batch, 1)``):
+    a user who watched and said nothing accepted that option, and said nothing of the
+    others, which keep what the commanded states generalise to (a rule's dislike of the
+    options not taken is not unlearned in every quiet state). ``"accepted"``: the same
+    option, one-sided: only ``r_U < 0`` on it is penalised (accepted is not "worth 0": where
+    the rule pushes the options not taken below 0, the zero-sum projection lifts the
+    accepted ones above it). Without ``visited`` the output outside the commanded states is
+    whatever they generalise to."""
+    if silence not in SILENCES:
+        raise ValueError(f"silence must be one of {', '.join(SILENCES)}, got {silence!r}")
     if len(data) == 0 or steps <= 0:
         return 0.0
     # the keys its encoder reads: the edge list of every observation is not copied when no
     # message passing reads it
     all_obs = {k: v for k, v in data.batch(device).items() if k in net.encoder.reads}
     all_target = th.as_tensor(data.targets(), dtype=th.float32, device=device)
+    all_weight = all_obs["action_mask"].to(th.float32)
+    all_one_sided = th.zeros_like(all_weight, dtype=th.bool)
     if visited is not None:
         seen = {k: visited[k].to(device=device, dtype=all_obs[k].dtype) for k in all_obs}
         # a replay sample's shared keys come without their padding rows (SMDPReplayBuffer)
         seen |= {k: pad_rows(seen[k], all_obs[k].shape[1]) for k in SHARED_KEYS if k in seen}
         rows_seen = th.as_tensor(data.rows_of(visited), device=device)
+        commanded = (rows_seen >= 0).unsqueeze(-1)
         seen_target = th.where(
-            (rows_seen >= 0).unsqueeze(-1),
-            all_target[rows_seen.clamp(min=0)],
-            th.zeros((), device=device),
+            commanded, all_target[rows_seen.clamp(min=0)], th.zeros((), device=device)
         )
+        seen_weight = seen["action_mask"].to(th.float32)
+        seen_one_sided = th.zeros_like(seen_weight, dtype=th.bool)
+        if silence != "all":
+            if executed is None:
+                raise ValueError(f"silence {silence!r} needs the visited samples' executed options")
+            taken = th.zeros_like(seen_weight).scatter_(
+                1, executed.to(device=device, dtype=th.long).reshape(-1, 1), 1.0
+            )
+            seen_weight = th.where(commanded, seen_weight, seen_weight * taken)
+            if silence == "accepted":
+                seen_one_sided = ~commanded & (taken > 0)
     loss = th.zeros(())
     for _ in range(steps):
         if batch_size is not None and len(data) > batch_size:
             rows = th.randint(len(data), (batch_size,), device=device)
             obs = {k: v[rows] for k, v in all_obs.items()}
-            target = all_target[rows]
+            target, weight = all_target[rows], all_weight[rows]
+            one_sided = all_one_sided[rows]
         else:
-            obs, target = all_obs, all_target
+            obs, target, weight, one_sided = all_obs, all_target, all_weight, all_one_sided
         if visited is not None:
             obs = {k: th.cat([obs[k], seen[k]]) for k in obs}
             target = th.cat([target, seen_target])
-        allowed = obs["action_mask"]
+            weight = th.cat([weight, seen_weight])
+            one_sided = th.cat([one_sided, seen_one_sided])
         pred = net(obs)
-        loss = (((pred - target) ** 2) * allowed).sum() / allowed.sum().clamp(min=1.0)
+        error = th.where(one_sided, (pred - target).clamp(max=0.0), pred - target)
+        loss = ((error**2) * weight).sum() / weight.sum().clamp(min=1.0)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()

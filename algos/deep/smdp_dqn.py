@@ -40,7 +40,7 @@ from torch.nn import functional as F
 from algos.bounds import UserRewardBounds
 from algos.deep.buffers import SMDPReplayBuffer
 from algos.deep.policies import DeepNavQPolicy, SlotQNetwork
-from algos.deep.reward_net import CommandDataset, UserRewardNet, fit_reward_net
+from algos.deep.reward_net import SILENCES, CommandDataset, UserRewardNet, fit_reward_net
 from envs.command_log import GENESIS
 
 Guide = Callable[["SMDPDQN", dict[str, np.ndarray], np.ndarray], np.ndarray]
@@ -83,6 +83,9 @@ class SMDPDQN(DQN):
     :param reward_net_kwargs: kwargs of :class:`algos.deep.reward_net.UserRewardNet`.
     :param reward_learning_rate: Adam step size of the user-reward network.
     :param reward_gradient_steps: reward-net steps per ``train`` call while commands exist.
+    :param silence: what a replayed state no command touched teaches the reward net:
+        ``"all"``, 0 on every option; ``"executed"``, 0 on the executed option only
+        (:func:`algos.deep.reward_net.fit_reward_net`).
     :param edge_gradient_steps: edge-model steps per critic step, when the policy has one
         (:class:`algos.deep.policies.EdgeModel`).
     """
@@ -123,6 +126,7 @@ class SMDPDQN(DQN):
         reward_net_kwargs: dict[str, Any] | None = None,
         reward_learning_rate: float = 1e-3,
         reward_gradient_steps: int = 4,
+        silence: str = "all",
         edge_gradient_steps: int = 8,
         _init_setup_model: bool = True,
     ) -> None:
@@ -133,6 +137,9 @@ class SMDPDQN(DQN):
         self.reward_net_kwargs = reward_net_kwargs or {}
         self.reward_learning_rate = reward_learning_rate
         self.reward_gradient_steps = reward_gradient_steps
+        if silence not in SILENCES:
+            raise ValueError(f"silence must be one of {', '.join(SILENCES)}, got {silence!r}")
+        self.silence = silence
         if edge_gradient_steps < 1:
             raise ValueError(f"edge_gradient_steps must be >= 1, got {edge_gradient_steps}")
         self.edge_gradient_steps = edge_gradient_steps
@@ -196,10 +203,14 @@ class SMDPDQN(DQN):
         self.commands.add(observation, int(action), +1 if kind == "encourage" else -1)
 
     def fit_user_reward(
-        self, steps: int | None = None, visited: dict[str, th.Tensor] | None = None
+        self,
+        steps: int | None = None,
+        visited: dict[str, th.Tensor] | None = None,
+        executed: th.Tensor | None = None,
     ) -> float:
         """Train ``r_U^psi`` on the logged commands (and on ``visited`` observations, whose
-        targets are 0 where no command was given); returns the last loss."""
+        ``executed`` options, or all with ``silence="all"``, have target 0 where no command
+        was given); returns the last loss."""
         return fit_reward_net(
             self.reward_net,
             self.reward_optimizer,
@@ -208,6 +219,8 @@ class SMDPDQN(DQN):
             self.device,
             batch_size=self.batch_size,
             visited=visited,
+            executed=executed,
+            silence=self.silence,
         )
 
     def user_reward(
@@ -300,7 +313,9 @@ class SMDPDQN(DQN):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             if step == 0 and len(self.commands):
                 # the first batch's states teach the reward net where no command was given
-                reward_loss = self.fit_user_reward(visited=replay_data.observations)
+                reward_loss = self.fit_user_reward(
+                    visited=replay_data.observations, executed=replay_data.actions
+                )
             targets = self.compute_targets(replay_data)
             same = getattr(replay_data, "edge_ids", None)  # an SMDPReplayBuffer's sample
             q_task, q_comp = self.q_net.q_values(replay_data.observations, same)

@@ -17,6 +17,9 @@ route from every start is measured:
   (:func:`algos.adherence.disliked_ceiling`): the most a bounded learner can adhere;
 * ``value_kept``: the worst start's task value over the optimum (the guarantee's measure);
 * ``success``: the share of starts whose route reaches the goal; ``loops``: routes that loop;
+* ``r_user_disliked``, ``r_user_accepted``: the mean clamped user reward the learner acts
+  on over the applicable options the rule dislikes and over those it accepts (whether the
+  learned reward holds the rule, apart from what the planner makes of it);
 * ``task_error``: the largest ``|Q_T - Q_T*|`` over the map's options (the bounds are
   computed from the learner's ``Q_T``, and the guarantee is stated for an exact one).
 
@@ -96,10 +99,14 @@ def measure(setup: Setup, rule: Rule) -> dict[str, Any]:
     ceiling = disliked_ceiling(
         model, disliked, gamma, setup.bounds, setup.config.user_reward.beta, starts=model.starts
     )
-    q_task = setup.learner.tables().q_task
+    tables = setup.learner.tables()
+    q_task = tables.q_task
+    accepted = model.mask & ~disliked
     return {
         "map": setup.env.gmap.name,
         "task_error": float(np.abs(np.where(model.mask, q_task - setup.optimal_q_task, 0)).max()),
+        "r_user_disliked": float(tables.r_user[disliked].mean()) if disliked.any() else 0.0,
+        "r_user_accepted": float(tables.r_user[accepted].mean()) if accepted.any() else 0.0,
         "disliked": disliked_fraction(disliked, states, actions),
         "disliked_ceiling": ceiling,
         "value_kept": float(min(kept)) if kept else 1.0,
