@@ -51,6 +51,8 @@ PER_MAP = {
     "success",
     "loops",
     "task_error",
+    "r_user_disliked",
+    "r_user_accepted",
 }
 ZERO_SHOT = PER_MAP - {"interventions"}
 FAMILY_MAP = str(Path(__file__).resolve().parents[1] / "envs" / "maps" / "styled" / "cave_walk.txt")
