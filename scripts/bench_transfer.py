@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from pydantic import TypeAdapter
 
+from algos.deep.reward_net import SILENCES
 from ugrl.config import GuidedUserConfig
 from ugrl.config_checks import load_config
 from ugrl.experiments.common import write_text
@@ -61,6 +62,11 @@ def main() -> None:
         action="store_true",
         help="ablation: refit the reward network on maps no user watches too",
     )
+    parser.add_argument(
+        "--silence",
+        choices=SILENCES,
+        help="ablation: learner.deep.silence for every rule (default: the config's)",
+    )
     args = parser.parse_args()
     started = time.perf_counter()
     lines = [
@@ -76,7 +82,14 @@ def main() -> None:
         for seed in args.seeds:
             user = TypeAdapter(GuidedUserConfig).validate_python(USERS[rule])
             config = base.model_copy(update={"seed": seed, "user": user})
-            run = args.runs / f"{rule}-seed{seed}{'-refit' if args.refit_unwatched else ''}"
+            if args.silence is not None:
+                deep = config.learner.deep.model_copy(update={"silence": args.silence})
+                learner = config.learner.model_copy(update={"deep": deep})
+                config = config.model_copy(update={"learner": learner})
+            run = args.runs / (
+                f"{rule}-seed{seed}{'-refit' if args.refit_unwatched else ''}"
+                + (f"-silence-{args.silence}" if args.silence else "")
+            )
             per_seed.append(run_transfer(config, run, args.learners, args.refit_unwatched))
         lines += _rule_section(rule, USERS[rule], per_seed, args.learners, args.seeds)
     lines.insert(3, f"({time.perf_counter() - started:.0f} s on 2 shared cores.)")

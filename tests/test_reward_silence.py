@@ -10,13 +10,15 @@ the rule is unlearned there.
 
 from __future__ import annotations
 
+from typing import get_args
+
 import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
 
 from algos.deep.guided_agent import DeepLearner
-from algos.deep.reward_net import CommandDataset, UserRewardNet, fit_reward_net
+from algos.deep.reward_net import SILENCES, CommandDataset, UserRewardNet, fit_reward_net
 from envs.deep_nav import DeepNavEnv
 from envs.maps import generate_map
 from envs.users import NoUser
@@ -153,3 +155,4 @@ def test_the_config_key_reaches_the_agent_and_its_fits() -> None:
     assert learner.digest() != before
     with pytest.raises(ValueError, match="silence"):
         DeepLearnerConfig(silence="some")  # type: ignore[arg-type]
+    assert get_args(DeepLearnerConfig.model_fields["silence"].annotation) == SILENCES
