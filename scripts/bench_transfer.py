@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from pydantic import TypeAdapter
 
-from algos.deep.reward_net import SILENCES
+from algos.deep.reward_net import COMMAND_TARGETS, SILENCES
 from ugrl.config import GuidedUserConfig
 from ugrl.config_checks import load_config
 from ugrl.experiments.common import write_text
@@ -67,6 +67,11 @@ def main() -> None:
         choices=SILENCES,
         help="ablation: learner.deep.silence for every rule (default: the config's)",
     )
+    parser.add_argument(
+        "--command-targets",
+        choices=COMMAND_TARGETS,
+        help="ablation: learner.deep.command_targets for every rule (default: the config's)",
+    )
     args = parser.parse_args()
     started = time.perf_counter()
     lines = [
@@ -82,13 +87,21 @@ def main() -> None:
         for seed in args.seeds:
             user = TypeAdapter(GuidedUserConfig).validate_python(USERS[rule])
             config = base.model_copy(update={"seed": seed, "user": user})
-            if args.silence is not None:
-                deep = config.learner.deep.model_copy(update={"silence": args.silence})
-                learner = config.learner.model_copy(update={"deep": deep})
-                config = config.model_copy(update={"learner": learner})
+            ablation = {
+                key: value
+                for key, value in (
+                    ("silence", args.silence),
+                    ("command_targets", args.command_targets),
+                )
+                if value is not None
+            }
+            deep = config.learner.deep.model_copy(update=ablation)
+            config = config.model_copy(
+                update={"learner": config.learner.model_copy(update={"deep": deep})}
+            )
             run = args.runs / (
                 f"{rule}-seed{seed}{'-refit' if args.refit_unwatched else ''}"
-                + (f"-silence-{args.silence}" if args.silence else "")
+                + "".join(f"-{key}-{value}" for key, value in ablation.items())
             )
             per_seed.append(run_transfer(config, run, args.learners, args.refit_unwatched))
         lines += _rule_section(rule, USERS[rule], per_seed, args.learners, args.seeds)

@@ -159,6 +159,13 @@ class DeepLearnerConfig(Section):
         "a silent user accepted, the others left to what the commands generalise to "
         "(docs/deep.md)",
     )
+    command_targets: Literal["row", "commanded"] = Field(
+        "row",
+        description="which options of a commanded state the reward net is fitted on: "
+        "'row', every applicable one, to the tabular bias row (-(n-1)/n on a discouraged "
+        "option, +1/n on each other); 'commanded', only the options a command named, so a "
+        "discourage does not say the other options are good (docs/deep.md)",
+    )
     episode_scale: float = Field(
         0.3,
         gt=0,

@@ -226,6 +226,9 @@ class CommandDataset:
 SILENCES = ("all", "executed", "accepted")
 """What a visited state no command touched teaches the reward net (:func:`fit_reward_net`)."""
 
+COMMAND_TARGETS = ("row", "commanded")
+"""Which options of a commanded state the reward net is fitted on (:func:`fit_reward_net`)."""
+
 
 def fit_reward_net(
     net: UserRewardNet,
@@ -237,13 +240,21 @@ def fit_reward_net(
     visited: dict[str, th.Tensor] | None = None,
     executed: th.Tensor | None = None,
     silence: str = "all",
+    command_targets: str = "row",
 ) -> float:
     """``steps`` steps of MSE to the bias targets on applicable options: full-batch, or on
     ``batch_size`` commanded observations drawn anew each step (``torch``'s generator) once
     the dataset is larger, so a step's cost does not grow with the number of commands.
 
+    ``command_targets`` says which options of a commanded state are fitted: ``"row"``, every
+    applicable one, to ``BiasTable``'s zero-sum row (``-(n-1)/n`` on a discouraged option,
+    ``+1/n`` on each other one); ``"commanded"``, only the options a command named, to the
+    same values: a discourage says that option is bad, not that every other option of its
+    state is good (to a rule user, the other options of the rule's kind are not), and the
+    other options keep what the commands generalise to (the output stays zero-sum).
+
     ``visited`` (observations the agent met, e.g. a replay sample) join every step with their
-    own targets: the commanded row's, on every applicable option, where
+    own targets: the commanded row's, on the same options, where
     :meth:`CommandDataset.rows_of` finds one; elsewhere the user was silent, and ``silence``
     says what that teaches. ``"all"``: 0 on every applicable option, as the tabular bias is 0
     in every state no command touched. ``"executed"``: 0 on the option the agent executed
@@ -257,6 +268,10 @@ def fit_reward_net(
     whatever they generalise to."""
     if silence not in SILENCES:
         raise ValueError(f"silence must be one of {', '.join(SILENCES)}, got {silence!r}")
+    if command_targets not in COMMAND_TARGETS:
+        raise ValueError(
+            f"command_targets must be one of {', '.join(COMMAND_TARGETS)}, got {command_targets!r}"
+        )
     if len(data) == 0 or steps <= 0:
         return 0.0
     # the keys its encoder reads: the edge list of every observation is not copied when no
@@ -264,6 +279,8 @@ def fit_reward_net(
     all_obs = {k: v for k, v in data.batch(device).items() if k in net.encoder.reads}
     all_target = th.as_tensor(data.targets(), dtype=th.float32, device=device)
     all_weight = all_obs["action_mask"].to(th.float32)
+    if command_targets == "commanded":
+        all_weight = all_weight * th.as_tensor(data.counts != 0, device=device)
     all_one_sided = th.zeros_like(all_weight, dtype=th.bool)
     if visited is not None:
         seen = {k: visited[k].to(device=device, dtype=all_obs[k].dtype) for k in all_obs}
@@ -275,6 +292,7 @@ def fit_reward_net(
             commanded, all_target[rows_seen.clamp(min=0)], th.zeros((), device=device)
         )
         seen_weight = seen["action_mask"].to(th.float32)
+        row_weight = all_weight[rows_seen.clamp(min=0)]
         seen_one_sided = th.zeros_like(seen_weight, dtype=th.bool)
         if silence != "all":
             if executed is None:
@@ -282,9 +300,10 @@ def fit_reward_net(
             taken = th.zeros_like(seen_weight).scatter_(
                 1, executed.to(device=device, dtype=th.long).reshape(-1, 1), 1.0
             )
-            seen_weight = th.where(commanded, seen_weight, seen_weight * taken)
+            seen_weight = seen_weight * taken
             if silence == "accepted":
                 seen_one_sided = ~commanded & (taken > 0)
+        seen_weight = th.where(commanded, row_weight, seen_weight)
     loss = th.zeros(())
     for _ in range(steps):
         if batch_size is not None and len(data) > batch_size:

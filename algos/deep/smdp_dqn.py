@@ -40,7 +40,13 @@ from torch.nn import functional as F
 from algos.bounds import UserRewardBounds
 from algos.deep.buffers import SMDPReplayBuffer
 from algos.deep.policies import DeepNavQPolicy, SlotQNetwork
-from algos.deep.reward_net import SILENCES, CommandDataset, UserRewardNet, fit_reward_net
+from algos.deep.reward_net import (
+    COMMAND_TARGETS,
+    SILENCES,
+    CommandDataset,
+    UserRewardNet,
+    fit_reward_net,
+)
 from envs.command_log import GENESIS
 
 Guide = Callable[["SMDPDQN", dict[str, np.ndarray], np.ndarray], np.ndarray]
@@ -86,6 +92,9 @@ class SMDPDQN(DQN):
     :param silence: what a replayed state no command touched teaches the reward net:
         ``"all"``, 0 on every option; ``"executed"``, 0 on the executed option only
         (:func:`algos.deep.reward_net.fit_reward_net`).
+    :param command_targets: which options of a commanded state the reward net is fitted on:
+        ``"row"``, every applicable one (``BiasTable``'s row); ``"commanded"``, the commanded
+        ones only (:func:`algos.deep.reward_net.fit_reward_net`).
     :param edge_gradient_steps: edge-model steps per critic step, when the policy has one
         (:class:`algos.deep.policies.EdgeModel`).
     """
@@ -127,6 +136,7 @@ class SMDPDQN(DQN):
         reward_learning_rate: float = 1e-3,
         reward_gradient_steps: int = 4,
         silence: str = "all",
+        command_targets: str = "row",
         edge_gradient_steps: int = 8,
         _init_setup_model: bool = True,
     ) -> None:
@@ -140,6 +150,12 @@ class SMDPDQN(DQN):
         if silence not in SILENCES:
             raise ValueError(f"silence must be one of {', '.join(SILENCES)}, got {silence!r}")
         self.silence = silence
+        if command_targets not in COMMAND_TARGETS:
+            raise ValueError(
+                f"command_targets must be one of {', '.join(COMMAND_TARGETS)}, "
+                f"got {command_targets!r}"
+            )
+        self.command_targets = command_targets
         if edge_gradient_steps < 1:
             raise ValueError(f"edge_gradient_steps must be >= 1, got {edge_gradient_steps}")
         self.edge_gradient_steps = edge_gradient_steps
@@ -221,6 +237,7 @@ class SMDPDQN(DQN):
             visited=visited,
             executed=executed,
             silence=self.silence,
+            command_targets=self.command_targets,
         )
 
     def user_reward(

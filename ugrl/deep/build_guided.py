@@ -111,7 +111,7 @@ def build_deep_learner(
     if trained is not None:
         start_from(agent, trained, f"learner.deep.checkpoint {checkpoint}")
     deep = config.learner.deep
-    agent.silence = deep.silence
+    agent.silence, agent.command_targets = deep.silence, deep.command_targets
     return DeepLearner(
         agent, encoder.encoded_model(), deep.epsilon, seed=config.seed, composite=deep.composite
     )
@@ -147,5 +147,5 @@ def build_retrieval_learner(config: RunConfig, task: RetrievalEnv) -> DeepLearne
     )
     horizon = config.user_reward.resolve_horizon([task.model.option_model()], config.learner.gamma)
     agent = make_agent(deep_config, DummyVecEnv([lambda: observed]), horizon=horizon)
-    agent.silence = deep.silence
+    agent.silence, agent.command_targets = deep.silence, deep.command_targets
     return DeepLearner(agent, observed.encoded_model(), deep.epsilon, seed=config.seed)

@@ -1,11 +1,14 @@
-"""What a user's silence teaches the reward net (``learner.deep.silence``).
+"""What the reward net is fitted on: a user's silence (``learner.deep.silence``) and the
+other options of a commanded state (``learner.deep.command_targets``).
 
 A rule user who dislikes the straight-line controller discourages the line options of one
 state; in the states it watched and said nothing, the robot executed a harmonic option.
 With ``silence: executed`` that silence constrains the executed option only (to 0;
 ``accepted``: to at least 0), so the rule learned from the commands still holds for the
 line options not taken there; with ``all`` every option of a silent state is pulled to 0 and
-the rule is unlearned there.
+the rule is unlearned there. A discourage of one line option fits, with ``command_targets:
+row``, ``+1/n`` on every other option of its state, the other line options too; with
+``commanded`` only the discouraged option is fitted, and the others follow it.
 """
 
 from __future__ import annotations
@@ -18,7 +21,13 @@ import torch as th
 from gymnasium import spaces
 
 from algos.deep.guided_agent import DeepLearner
-from algos.deep.reward_net import SILENCES, CommandDataset, UserRewardNet, fit_reward_net
+from algos.deep.reward_net import (
+    COMMAND_TARGETS,
+    SILENCES,
+    CommandDataset,
+    UserRewardNet,
+    fit_reward_net,
+)
 from envs.deep_nav import DeepNavEnv
 from envs.maps import generate_map
 from envs.users import NoUser
@@ -63,7 +72,11 @@ def _stack(states: list[dict[str, np.ndarray]]) -> dict[str, th.Tensor]:
 
 
 def _fit(
-    env: DeepNavEnv, states: list[dict[str, np.ndarray]], silence: str, executed: bool = True
+    env: DeepNavEnv,
+    states: list[dict[str, np.ndarray]],
+    silence: str,
+    executed: bool = True,
+    command_targets: str = "row",
 ) -> np.ndarray:
     """The fitted net's raw ``r_U`` of every state, after the line options of the first one
     were discouraged and the others were visited with a harmonic option executed
@@ -85,6 +98,7 @@ def _fit(
         visited=_stack(silent),
         executed=taken if executed else None,
         silence=silence,
+        command_targets=command_targets,
     )
     with th.no_grad():
         return net(_stack(states)).numpy()
@@ -132,6 +146,35 @@ def test_silence_needs_the_executed_options_and_a_known_name(env, states) -> Non
         _fit(env, states, "executed", executed=False)
     with pytest.raises(ValueError, match="silence must be one of"):
         _fit(env, states, "some")
+    with pytest.raises(ValueError, match="command_targets must be one of"):
+        _fit(env, states, "all", command_targets="some")
+
+
+def _one_discourage(env: DeepNavEnv, state: dict[str, np.ndarray], targets: str) -> np.ndarray:
+    """The fitted net's raw ``r_U`` of ``state`` after one line option of it was discouraged
+    (the first); no visited samples."""
+    th.manual_seed(0)
+    assert isinstance(env.observation_space, spaces.Dict)
+    net = UserRewardNet(env.observation_space, encoder_kwargs={"grid_encoder": False})
+    data = CommandDataset()
+    data.add(state, MAX_VIA + int(np.flatnonzero(state["action_mask"][MAX_VIA:])[0]), -1)
+    optimizer = th.optim.Adam(net.parameters(), lr=1e-2)
+    fit_reward_net(net, optimizer, data, 100, command_targets=targets)
+    with th.no_grad():
+        return net(_stack([state]))[0].numpy()
+
+
+def test_a_discourage_fits_the_other_options_only_with_the_whole_row(env, states) -> None:
+    state = states[0]
+    lines = MAX_VIA + np.flatnonzero(state["action_mask"][MAX_VIA:])
+    n = int(state["action_mask"].sum())
+    row = _one_discourage(env, state, "row")
+    assert row[lines[0]] == pytest.approx(-(n - 1) / n, abs=0.02)
+    np.testing.assert_allclose(row[lines[1:]], 1 / n, atol=0.02)  # "the other lines are good"
+    commanded = _one_discourage(env, state, "commanded")
+    assert commanded[lines[0]] == pytest.approx(-(n - 1) / n, abs=0.02)
+    print(f"other line options: row {row[lines[1:]]}, commanded {commanded[lines[1:]]}")
+    assert (commanded[lines[1:]] < row[lines[1:]] - 0.05).all()
 
 
 def test_the_config_key_reaches_the_agent_and_its_fits() -> None:
@@ -139,6 +182,7 @@ def test_the_config_key_reaches_the_agent_and_its_fits() -> None:
     deep = config.learner.deep.model_copy(
         update={
             "silence": "accepted",
+            "command_targets": "commanded",
             "agent": {**config.learner.deep.agent, "learning_starts": 16, "batch_size": 16},
         }
     )
@@ -148,6 +192,7 @@ def test_the_config_key_reaches_the_agent_and_its_fits() -> None:
     setup = build_setup(config)
     learner = setup.learner
     assert isinstance(learner, DeepLearner) and learner.agent.silence == "accepted"
+    assert learner.agent.command_targets == "commanded"
     state = setup.model.start
     learner.encourage(state, int(np.flatnonzero(setup.model.mask[state])[-1]))
     before = learner.digest()
@@ -156,3 +201,6 @@ def test_the_config_key_reaches_the_agent_and_its_fits() -> None:
     with pytest.raises(ValueError, match="silence"):
         DeepLearnerConfig(silence="some")  # type: ignore[arg-type]
     assert get_args(DeepLearnerConfig.model_fields["silence"].annotation) == SILENCES
+    assert get_args(DeepLearnerConfig.model_fields["command_targets"].annotation) == (
+        COMMAND_TARGETS
+    )
