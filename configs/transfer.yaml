@@ -16,6 +16,10 @@ learner:
   epsilon: 0.3
   deep:
     epsilon: 0.3
+    # a discourage fits its own option only, not +1/n on every other option of the state
+    # (the other line options too): held-out disliked 0.088 -> 0.009 over the ceiling,
+    # seeds 0-11 (docs/results/transfer_targets.md)
+    command_targets: commanded
     agent: {learning_rate: 0.002, buffer_size: 20000, learning_starts: 50, batch_size: 32,
             train_freq: 1, target_update_interval: 50, features_dim: 32,
             value_iteration: true, graph_rounds: 0, grid_encoder: false}

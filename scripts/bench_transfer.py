@@ -63,6 +63,12 @@ def main() -> None:
         help="ablation: refit the reward network on maps no user watches too",
     )
     parser.add_argument(
+        "--alternative",
+        choices=("none", "subgoal", "joystick"),
+        help="what a rule user names when it dislikes a proposal (envs.rule_users.RuleUser; "
+        "default: none, it discourages)",
+    )
+    parser.add_argument(
         "--silence",
         choices=SILENCES,
         help="ablation: learner.deep.silence for every rule (default: the config's)",
@@ -85,7 +91,10 @@ def main() -> None:
         base = load_config(CONFIGS.get(rule, args.config))
         per_seed = []
         for seed in args.seeds:
-            user = TypeAdapter(GuidedUserConfig).validate_python(USERS[rule])
+            spec = USERS[rule]
+            if args.alternative is not None and spec["kind"] != "plugin":
+                spec = {**spec, "alternative": args.alternative}
+            user = TypeAdapter(GuidedUserConfig).validate_python(spec)
             config = base.model_copy(update={"seed": seed, "user": user})
             ablation = {
                 key: value

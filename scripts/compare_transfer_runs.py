@@ -4,8 +4,10 @@ Each ``--variant LABEL=DIR`` names the run folders of one variant (``DIR/*/metri
 as ``scripts/bench_transfer.py --runs DIR`` writes them, one folder per rule and seed). Per
 variant: the seeds, on each held-out map (both sets) the mean over seeds of ``disliked -
 disliked_ceiling``, how many maps are more than 0.10 above their ceiling, the mean gap, the
-interventions on map 1 and on maps 6 and later, and the worst value kept and the loops over
-every map and seed. Only folders of ``--rule`` count.
+interventions on map 1 and on maps 6 and later, the mean clamped ``r_U`` over the held-out
+options the rule dislikes and accepts (where the run has them), and the worst value kept
+and the loops over every map and seed. Only folders of ``--rule`` (and of ``--seeds``, when
+given) count.
 
 Example: ``python scripts/compare_transfer_runs.py --variant all=results/t --variant
 accepted=results/t-accepted --rule prefer_primitive --out docs/results/transfer_silence.md``
@@ -27,11 +29,15 @@ GAP = 0.10
 """The issue's target: held-out ``disliked`` within this of the ceiling."""
 
 
-def load_runs(folder: Path, rule: str, learner: str) -> dict[int, dict[str, Any]]:
-    """``{seed: learners.<learner>}`` of every ``rule`` run under ``folder``."""
+def load_runs(
+    folder: Path, rule: str, learner: str, seeds: list[int] | None = None
+) -> dict[int, dict[str, Any]]:
+    """``{seed: learners.<learner>}`` of every ``rule`` run under ``folder`` (of ``seeds``)."""
     runs = {}
     for path in sorted(folder.glob("*/metrics.json")):
         data = json.loads(path.read_text())
+        if seeds is not None and int(data["seed"]) not in seeds:
+            continue
         if data.get("user", {}).get("kind") == rule and learner in data["learners"]:
             runs[int(data["seed"])] = data["learners"][learner]
     if not runs:
@@ -46,8 +52,9 @@ def table(variants: dict[str, dict[int, dict[str, Any]]]) -> list[str]:
     lines = [
         "| variant | seeds | "
         + " | ".join(maps)
-        + f" | maps > {GAP:.2f} | mean gap | interventions map 1 / maps 6+ | worst kept | loops |",
-        "|---|---|" + "---|" * (len(maps) + 5),
+        + f" | maps > {GAP:.2f} | mean gap | interventions map 1 / maps 6+ "
+        "| held-out r_U disliked / accepted | worst kept | loops |",
+        "|---|---|" + "---|" * (len(maps) + 6),
     ]
     for label, runs in variants.items():
         gaps = np.array(
@@ -58,11 +65,20 @@ def table(variants: dict[str, dict[int, dict[str, Any]]]) -> list[str]:
         ).mean(axis=0)
         counts = np.array([[r["interventions"] for r in m["per_map"]] for m in runs.values()])
         rows = [r for m in runs.values() for part in ("per_map", *ZERO_SHOT_SETS) for r in m[part]]
+        held_out = [r for m in runs.values() for part in ZERO_SHOT_SETS for r in m[part]]
+        r_user = (
+            " / ".join(
+                f"{np.mean([r[key] for r in held_out]):+.3f}"
+                for key in ("r_user_disliked", "r_user_accepted")
+            )
+            if all("r_user_disliked" in r for r in held_out)
+            else "-"
+        )
         lines.append(
             f"| {label} | {min(runs)}-{max(runs)} ({len(runs)}) | "
             + " | ".join(f"{g:.2f}" for g in gaps)
             + f" | {int((gaps > GAP).sum())} | {gaps.mean():.3f} | "
-            f"{counts[:, 0].mean():.1f} / {counts[:, 5:].mean():.1f} | "
+            f"{counts[:, 0].mean():.1f} / {counts[:, 5:].mean():.1f} | {r_user} | "
             f"{min(r['value_kept'] for r in rows):.3f} | {sum(r['loops'] for r in rows)} |"
         )
     return lines
@@ -73,6 +89,7 @@ def main() -> None:
     parser.add_argument("--variant", action="append", required=True, metavar="LABEL=DIR")
     parser.add_argument("--rule", default="prefer_primitive")
     parser.add_argument("--learner", default="deep")
+    parser.add_argument("--seeds", type=int, nargs="+")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     variants = {}
@@ -80,7 +97,7 @@ def main() -> None:
         label, sep, folder = spec.partition("=")
         if not sep:
             parser.error(f"--variant {spec!r}: expected LABEL=DIR")
-        variants[label] = load_runs(Path(folder), args.rule, args.learner)
+        variants[label] = load_runs(Path(folder), args.rule, args.learner, args.seeds)
     lines = table(variants)
     if args.out is not None:
         write_text(args.out, "\n".join(lines) + "\n")
