@@ -113,6 +113,9 @@ REBUILT: tuple[str, ...] = (
     "guide", "tensorboard_log", "_custom_logger", "_logger", "start_time", "_total_timesteps",
     "_num_timesteps_at_start", "_last_obs", "_last_original_obs", "_last_episode_starts",
     "_vec_normalize_env", "ep_info_buffer", "ep_success_buffer",
+    # what the reward net is fitted on: a guided run sets them from learner.deep
+    # (ugrl.deep.build_guided), a trained run keeps SMDPDQN's defaults
+    "command_targets", "silence",
 )  # fmt: skip
 """Attributes rebuilt from the config (or per process) rather than saved."""
 
