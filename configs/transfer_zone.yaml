@@ -15,6 +15,7 @@ learner:
   epsilon: 0.3
   deep:
     epsilon: 0.3
+    command_targets: commanded   # as configs/transfer.yaml (docs/results/transfer_targets.md)
     agent: {learning_rate: 0.002, buffer_size: 20000, learning_starts: 50, batch_size: 32,
             train_freq: 1, target_update_interval: 50, features_dim: 32,
             value_iteration: true, graph_rounds: 0, grid_encoder: false}

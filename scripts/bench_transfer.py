@@ -78,7 +78,15 @@ def main() -> None:
         choices=COMMAND_TARGETS,
         help="ablation: learner.deep.command_targets for every rule (default: the config's)",
     )
+    parser.add_argument(
+        "--epsilon",
+        type=float,
+        help="ablation: learner.deep.epsilon, the deep learner's exploration while a user "
+        "watches (default: the config's)",
+    )
     args = parser.parse_args()
+    if args.epsilon is not None and not 0 <= args.epsilon <= 1:
+        parser.error(f"--epsilon must be in [0, 1], got {args.epsilon}")
     started = time.perf_counter()
     lines = [
         "# Guidance that carries over (`ugrl transfer`)",
@@ -101,6 +109,7 @@ def main() -> None:
                 for key, value in (
                     ("silence", args.silence),
                     ("command_targets", args.command_targets),
+                    ("epsilon", args.epsilon),
                 )
                 if value is not None
             }
