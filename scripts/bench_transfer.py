@@ -40,6 +40,12 @@ USERS: dict[str, dict[str, Any]] = {
         "class": "ContrarianUser",
         "args": {"patience": 20},
     },
+    "back_and_forth": {  # the loop user: back to the via point just left (a plugin user)
+        "kind": "plugin",
+        "path": "configs/plugins/back_and_forth.py",
+        "class": "BackAndForthUser",
+        "args": {"patience": 20},
+    },
 }
 CONFIGS: dict[str, str] = {"avoid_zone": "configs/transfer_zone.yaml"}
 """A rule's own maps (``avoid_zone`` needs zones); the others use ``--config``."""

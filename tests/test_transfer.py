@@ -194,3 +194,31 @@ def test_the_contrarian_plugin_discourages_every_proposal_up_to_its_patience() -
     decision = decision_at(env.gmap, env.model, state, option)
     said = [user.command(decision) for _ in range(3)]
     assert said[:2] == [Discourage(decision.proposed)] * 2 and said[2] is None
+
+
+def test_the_back_and_forth_plugin_orders_the_robot_back_up_to_its_patience() -> None:
+    from envs.plugin_users import load_plugin_user
+    from envs.user_commands import ActionCommand
+    from envs.users import Decision
+    from ugrl.config import RunConfig
+    from ugrl.experiments.common import build_env
+
+    plugin = Path(__file__).resolve().parents[1] / "configs" / "plugins" / "back_and_forth.py"
+    user = load_plugin_user(plugin, "BackAndForthUser", {"patience": 1})
+    env = build_env(RunConfig())
+    model = env.model
+    a, option = (int(v) for v in np.argwhere(model.mask)[0])
+    b = int(model.next_state[a, option])
+    names = model.state_names
+
+    def at(episode: int, state: int) -> Decision:
+        proposed = model.action_name(int(np.flatnonzero(model.mask[state])[0]))
+        return Decision(episode, 0, names[state], proposed, model, env.gmap)
+
+    assert user.command(at(0, a)) is None  # nothing left yet
+    back = user.command(at(0, b))
+    assert isinstance(back, ActionCommand) and back.option.endswith(f"->{names[a]}")
+    primitive = back.option.partition("->")[0]
+    assert model.mask[b, model.action_index(primitive, names[a])]
+    assert user.command(at(0, a)) is None  # patience spent
+    assert user.command(at(1, b)) is None  # a new episode: nothing left yet
