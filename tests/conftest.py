@@ -11,6 +11,7 @@ tests that take more than seconds. ``pytest -m unit``, ``-m integration``, ``-m 
 from __future__ import annotations
 
 import ast
+from collections.abc import Iterator
 from functools import cache
 from pathlib import Path
 
@@ -27,6 +28,18 @@ def config_path(name: str) -> str:
 
 
 PAPER_CONFIG = config_path("paper.yaml")
+
+
+@pytest.fixture
+def one_torch_thread() -> Iterator[None]:
+    """Small networks: one torch thread is fastest, and several fight the test workers
+    (``pytestmark = pytest.mark.usefixtures("one_torch_thread")`` in a module)."""
+    import torch as th
+
+    before = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(before)
 
 
 @pytest.fixture

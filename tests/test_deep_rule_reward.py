@@ -10,7 +10,6 @@ state of map B ranked right; 0.5 is chance).
 from __future__ import annotations
 
 import pytest
-import torch as th
 
 from envs.maps import generate_map
 from envs.rule_users import KeepClear, PreferPrimitive
@@ -19,13 +18,7 @@ from ugrl.deep.generalisation import rule_ranking
 SOURCE, TARGET = generate_map(40, seed=11), generate_map(40, seed=23)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Small networks: one torch thread is fastest, and several fight the test workers."""
-    before = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_discouraged_lines_on_one_map_make_harmonic_preferred_on_another() -> None:

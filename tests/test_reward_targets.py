@@ -39,13 +39,7 @@ from ugrl.experiments.common import build_setup
 MAX_VIA = 8
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Small networks: one torch thread is fastest, and several fight the test workers."""
-    before = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -37,9 +37,7 @@ ENV_FAST: dict[str, dict[str, object]] = {
 }
 
 
-@pytest.fixture(autouse=True)
-def one_thread() -> None:
-    th.set_num_threads(1)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)

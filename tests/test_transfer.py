@@ -58,12 +58,7 @@ ZERO_SHOT = PER_MAP - {"interventions"}
 FAMILY_MAP = str(Path(__file__).resolve().parents[1] / "envs" / "maps" / "styled" / "cave_walk.txt")
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _run(tmp_path: Path, config: dict, learners: list[str]) -> dict:
