@@ -28,7 +28,7 @@ from algos.deep.reward_net import COMMAND_TARGETS, SILENCES
 from ugrl.config import GuidedUserConfig
 from ugrl.config_checks import load_config
 from ugrl.experiments.common import write_text
-from ugrl.experiments.transfer import ZERO_SHOT_SETS, run_transfer
+from ugrl.experiments.transfer import ROW_SETS, run_transfer
 
 USERS: dict[str, dict[str, Any]] = {
     "prefer_primitive": {"kind": "prefer_primitive", "dislike": "line"},
@@ -176,12 +176,7 @@ def _rule_section(
     def every(kind: str, key: str, after_user: bool = False) -> list[float]:
         """``key`` of every guided and zero-shot map of every seed (``after_user``: of the
         tabular row measured before it settled)."""
-        rows = [
-            r
-            for run in runs
-            for part in ("per_map", *ZERO_SHOT_SETS)
-            for r in run["learners"][kind].get(part, [])
-        ]
+        rows = [r for run in runs for part in ROW_SETS for r in run["learners"][kind].get(part, [])]
         return [(r["after_user"] if after_user else r)[key] for r in rows]
 
     loops = {k: sum(every(k, "loops")) for k in learners}

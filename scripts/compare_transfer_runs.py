@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ugrl.experiments.common import write_text
-from ugrl.experiments.transfer import ZERO_SHOT_SETS
+from ugrl.experiments.transfer import ROW_SETS, ZERO_SHOT_SETS
 
 GAP = 0.10
 """The issue's target: held-out ``disliked`` within this of the ceiling."""
@@ -64,7 +64,7 @@ def table(variants: dict[str, dict[int, dict[str, Any]]]) -> list[str]:
             ]
         ).mean(axis=0)
         counts = np.array([[r["interventions"] for r in m["per_map"]] for m in runs.values()])
-        rows = [r for m in runs.values() for part in ("per_map", *ZERO_SHOT_SETS) for r in m[part]]
+        rows = [r for m in runs.values() for part in ROW_SETS for r in m[part]]
         held_out = [r for m in runs.values() for part in ZERO_SHOT_SETS for r in m[part]]
         r_user = (
             " / ".join(

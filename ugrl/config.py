@@ -156,8 +156,8 @@ class DeepLearnerConfig(Section):
         description="what the reward net learns where the user watched and said nothing "
         "(replayed states no command touched): 'all', r_U = 0 on every applicable option "
         "(the tabular bias there); 'executed', r_U = 0 on the executed option only, the one "
-        "a silent user accepted, the others left to what the commands generalise to "
-        "(docs/deep.md)",
+        "a silent user accepted, the others left to what the commands generalise to; "
+        "'accepted', r_U >= 0 on it, one-sided (docs/deep.md)",
     )
     command_targets: Literal["row", "commanded"] = Field(
         "row",

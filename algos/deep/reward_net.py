@@ -230,6 +230,17 @@ COMMAND_TARGETS = ("row", "commanded")
 """Which options of a commanded state the reward net is fitted on (:func:`fit_reward_net`)."""
 
 
+def check_fit_targets(silence: str, command_targets: str) -> None:
+    """Refuse a ``silence`` not in :data:`SILENCES` or ``command_targets`` not in
+    :data:`COMMAND_TARGETS`, naming the setting."""
+    if silence not in SILENCES:
+        raise ValueError(f"silence must be one of {', '.join(SILENCES)}, got {silence!r}")
+    if command_targets not in COMMAND_TARGETS:
+        raise ValueError(
+            f"command_targets must be one of {', '.join(COMMAND_TARGETS)}, got {command_targets!r}"
+        )
+
+
 def fit_reward_net(
     net: UserRewardNet,
     optimizer: th.optim.Optimizer,
@@ -266,12 +277,7 @@ def fit_reward_net(
     the rule pushes the options not taken below 0, the zero-sum projection lifts the
     accepted ones above it). Without ``visited`` the output outside the commanded states is
     whatever they generalise to."""
-    if silence not in SILENCES:
-        raise ValueError(f"silence must be one of {', '.join(SILENCES)}, got {silence!r}")
-    if command_targets not in COMMAND_TARGETS:
-        raise ValueError(
-            f"command_targets must be one of {', '.join(COMMAND_TARGETS)}, got {command_targets!r}"
-        )
+    check_fit_targets(silence, command_targets)
     if len(data) == 0 or steps <= 0:
         return 0.0
     # the keys its encoder reads: the edge list of every observation is not copied when no

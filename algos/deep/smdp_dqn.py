@@ -41,10 +41,9 @@ from algos.bounds import UserRewardBounds
 from algos.deep.buffers import SMDPReplayBuffer
 from algos.deep.policies import DeepNavQPolicy, SlotQNetwork
 from algos.deep.reward_net import (
-    COMMAND_TARGETS,
-    SILENCES,
     CommandDataset,
     UserRewardNet,
+    check_fit_targets,
     fit_reward_net,
 )
 from envs.command_log import GENESIS
@@ -90,8 +89,8 @@ class SMDPDQN(DQN):
     :param reward_learning_rate: Adam step size of the user-reward network.
     :param reward_gradient_steps: reward-net steps per ``train`` call while commands exist.
     :param silence: what a replayed state no command touched teaches the reward net:
-        ``"all"``, 0 on every option; ``"executed"``, 0 on the executed option only
-        (:func:`algos.deep.reward_net.fit_reward_net`).
+        ``"all"``, 0 on every option; ``"executed"``, 0 on the executed option only;
+        ``"accepted"``, at least 0 on it (:func:`algos.deep.reward_net.fit_reward_net`).
     :param command_targets: which options of a commanded state the reward net is fitted on:
         ``"row"``, every applicable one (``BiasTable``'s row); ``"commanded"``, the commanded
         ones only (:func:`algos.deep.reward_net.fit_reward_net`).
@@ -147,15 +146,8 @@ class SMDPDQN(DQN):
         self.reward_net_kwargs = reward_net_kwargs or {}
         self.reward_learning_rate = reward_learning_rate
         self.reward_gradient_steps = reward_gradient_steps
-        if silence not in SILENCES:
-            raise ValueError(f"silence must be one of {', '.join(SILENCES)}, got {silence!r}")
-        self.silence = silence
-        if command_targets not in COMMAND_TARGETS:
-            raise ValueError(
-                f"command_targets must be one of {', '.join(COMMAND_TARGETS)}, "
-                f"got {command_targets!r}"
-            )
-        self.command_targets = command_targets
+        check_fit_targets(silence, command_targets)
+        self.silence, self.command_targets = silence, command_targets
         if edge_gradient_steps < 1:
             raise ValueError(f"edge_gradient_steps must be >= 1, got {edge_gradient_steps}")
         self.edge_gradient_steps = edge_gradient_steps

@@ -141,6 +141,10 @@ ZERO_SHOT_SETS = ("zero_shot", "zero_shot_family")
 """The held-out sets of ``DIR/metrics.json``: ``transfer.zero_shot_maps`` and
 ``transfer.zero_shot_family`` (maps of a family the sequence never drew from)."""
 
+ROW_SETS = ("per_map", *ZERO_SHOT_SETS)
+"""Every list of measured rows of a learner in ``DIR/metrics.json``: the guided maps, then
+the held-out sets."""
+
 SETTLED_KEYS = ("disliked", "value_kept", "success", "loops")
 """What ``after_user`` keeps of a tabular row measured before its settle episodes."""
 
